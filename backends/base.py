@@ -1,0 +1,168 @@
+"""The backend contract: one robot, one link, whatever is behind it (simulator, protocol, log).
+
+The public methods do the shared bookkeeping (closed-state checks, argument limits, the client-side
+odometry re-base of ARIA's ``moveTo``) and call small protected hooks that each backend implements.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import logging
+import math
+from types import TracebackType
+from typing import Any, ClassVar
+
+from amigo_env.errors import BackendClosed
+from amigo_env.models import RobotModel
+from amigo_env.state import Pose, RobotState
+from backends.commands import Command, Op
+
+log = logging.getLogger(__name__)
+
+PROTOCOL_LIMIT = 32767.0
+"""Largest magnitude an ARCOS integer argument can carry."""
+
+
+class Backend(abc.ABC):
+    """Abstract robot backend.
+
+    Subclasses implement ``_reset``, ``_command``, ``_read``, ``_wait``, ``_next_cycle`` and
+    ``_close``. States returned by the hooks carry the *raw* odometry pose; this class applies the
+    re-base set by ``set_odometry`` so every backend behaves like ARIA's ``moveTo``.
+    """
+
+    name: ClassVar[str] = "backend"
+    nondeterministic: ClassVar[bool] = False
+    """True where the same seed cannot reproduce a run (a real robot)."""
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self._closed = False
+        # Re-base: user pose = origin ∘ raw pose relative to raw_at_origin.
+        self._rebase: tuple[Pose, Pose] | None = None
+
+    # ----------------------------------------------------------------- public API
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> RobotState:
+        """Start an episode: the robot stopped, odometry at (0, 0, 0), and its first state.
+
+        For a simulator this re-places the robot (``options={"pose": Pose(...)}`` chooses where, in
+        world mm) and reseeds its noise; for a real robot it stops and re-bases the odometry.
+        """
+        self._check_open()
+        self._rebase = None
+        return self._reset(seed, options or {})
+
+    def command(self, cmd: Command) -> None:
+        """Send one motion command (see ``backends.commands``); speeds above the current maxima are
+        clamped by the firmware, as on the robot."""
+        self._check_open()
+        for value in cmd.args:
+            if abs(value) > PROTOCOL_LIMIT:
+                raise ValueError(f"{cmd.op.name} argument {value} is beyond +-{PROTOCOL_LIMIT:.0f}")
+        self._check_limit(cmd)
+        if cmd.op is Op.HEAD and self._rebase is not None:
+            origin, raw_at_origin = self._rebase
+            cmd = Command(Op.HEAD, (cmd.arg - origin.th + raw_at_origin.th,))
+        self._command(cmd)
+
+    def read(self) -> RobotState:
+        """The latest complete robot cycle, without waiting."""
+        self._check_open()
+        return self._user_frame(self._read())
+
+    def wait(self, seconds: float) -> RobotState:
+        """Let ``seconds`` of robot time pass, then return the latest state.
+
+        Lock-step simulators advance their clock; real-time backends sleep.
+        """
+        self._check_open()
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise ValueError(f"wait time must be a finite number of seconds >= 0, got {seconds}")
+        return self._user_frame(self._wait(seconds))
+
+    def next_cycle(self) -> RobotState:
+        """Block until the next robot cycle (the next SIP) and return its state."""
+        self._check_open()
+        return self._user_frame(self._next_cycle())
+
+    def set_odometry(self, pose: Pose) -> None:
+        """Re-base the believed pose to ``pose`` without moving (ARIA's ``moveTo``)."""
+        self._check_open()
+        raw = self._read().pose
+        self._rebase = (pose, raw)
+
+    def close(self) -> None:
+        """Stop the robot and release the link; safe to call more than once."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._close()
+        except Exception:  # close must never raise on a path that is already failing
+            log.exception("error while closing %s backend", self.name)
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ----------------------------------------------------------------- helpers
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BackendClosed(f"the {self.name} backend is closed (called after disconnect)")
+
+    def _check_limit(self, cmd: Command) -> None:
+        model = self.model
+        limits = {
+            Op.SETV: model.top_vel,
+            Op.SETRV: model.top_rot_vel,
+        }
+        top = limits.get(cmd.op)
+        if top is not None and cmd.arg > top:
+            raise ValueError(
+                f"{cmd.op.name} {cmd.arg:g} exceeds the {model.name} absolute maximum {top:g}"
+            )
+        if cmd.op in (Op.SETA, Op.SETRA) and cmd.arg == 0:
+            raise ValueError(f"{cmd.op.name} takes a non-zero acceleration, got 0")
+
+    def _user_frame(self, state: RobotState) -> RobotState:
+        if self._rebase is None:
+            return state
+        origin, raw_at_origin = self._rebase
+        pose = origin.compose(state.pose.relative_to(raw_at_origin))
+        return _replace_pose(state, pose)
+
+    # ----------------------------------------------------------------- hooks
+    @abc.abstractmethod
+    def _reset(self, seed: int | None, options: dict[str, Any]) -> RobotState: ...
+
+    @abc.abstractmethod
+    def _command(self, cmd: Command) -> None: ...
+
+    @abc.abstractmethod
+    def _read(self) -> RobotState: ...
+
+    @abc.abstractmethod
+    def _wait(self, seconds: float) -> RobotState: ...
+
+    @abc.abstractmethod
+    def _next_cycle(self) -> RobotState: ...
+
+    @abc.abstractmethod
+    def _close(self) -> None:
+        """Stop the robot, then release resources. Called once."""
+
+
+def _replace_pose(state: RobotState, pose: Pose) -> RobotState:
+    return dataclasses.replace(state, pose=pose)
