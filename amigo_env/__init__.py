@@ -14,6 +14,7 @@ from amigo_env.errors import (
     UnknownBackendError,
 )
 from amigo_env.models import AMIGO_SH, MODELS, P3DX_SH, RobotModel, get_model
+from amigo_env.robot import Robot
 from amigo_env.state import Pose, RobotState
 
 __version__ = "0.1.0"
@@ -32,6 +33,7 @@ __all__ = [
     "NotAvailableError",
     "Pose",
     "ProtocolError",
+    "Robot",
     "RobotModel",
     "RobotState",
     "UnknownBackendError",

@@ -1,7 +1,7 @@
 """The ``amigo`` command: one entry point, one module per subcommand.
 
-Each subcommand module is light to import and provides ``HELP`` (one line), ``add_arguments(parser)``
-and ``run(args) -> int``; heavy imports happen inside ``run``.
+Each subcommand module is light to import and provides ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     level = logging.WARNING - 10 * args.verbose
-    logging.basicConfig(level=max(level, logging.DEBUG), format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=max(level, logging.DEBUG), format="%(levelname)s %(name)s: %(message)s"
+    )
     try:
         return int(args.run(args) or 0)
     except KeyboardInterrupt:

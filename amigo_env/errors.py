@@ -67,3 +67,13 @@ class ProtocolError(AmigoError, ValueError):
 
 class BackendClosed(AmigoError, RuntimeError):
     """A call on a robot or backend after ``disconnect()``/``close()`` ("invalid robot id")."""
+
+
+class LogFormatError(AmigoError, ValueError):
+    """A malformed recording (``amigo-log``); carries the path and the 1-based line number."""
+
+    def __init__(self, path: str, line: int | None, problem: str) -> None:
+        where = f"{path}:{line}" if line is not None else path
+        super().__init__(f"{where}: {problem}")
+        self.path = path
+        self.line = line

@@ -19,7 +19,7 @@ from amigo_env.errors import ConfigError, UnknownModelError
 
 @dataclass(frozen=True, slots=True)
 class SonarPose:
-    """A transducer's mounting pose in the robot frame: x forward (mm), y left (mm), th (deg, CCW)."""
+    """A transducer's mounting pose, robot frame: x forward (mm), y left (mm), th (deg, CCW)."""
 
     x: float
     y: float
@@ -209,7 +209,9 @@ def load_model(path: str | Path) -> RobotModel:
     known = {f.name for f in fields(RobotModel)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ConfigError(f"{path}: unknown robot model keys {unknown}; valid keys: {sorted(known)}")
+        raise ConfigError(
+            f"{path}: unknown robot model keys {unknown}; valid keys: {sorted(known)}"
+        )
     if "sonars" in data:
         data["sonars"] = _sonars([tuple(row) for row in data["sonars"]])
     return replace(base, **data)

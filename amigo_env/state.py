@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,10 @@ class Pose:
             raise ValueError(f"pose must be finite, got ({self.x}, {self.y}, {self.th})")
         object.__setattr__(self, "th", normalize_deg(self.th))
 
+    def __iter__(self) -> Iterator[float]:
+        """Unpack as ``x, y, th = pose``."""
+        return iter((self.x, self.y, self.th))
+
     def as_array(self) -> np.ndarray:
         """``[x mm, y mm, th deg]`` as a float64 array."""
         return np.array([self.x, self.y, self.th], dtype=np.float64)
@@ -35,7 +40,9 @@ class Pose:
         rad = math.radians(self.th)
         c, s = math.cos(rad), math.sin(rad)
         return Pose(
-            self.x + c * other.x - s * other.y, self.y + s * other.x + c * other.y, self.th + other.th
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            self.th + other.th,
         )
 
     def relative_to(self, origin: Pose) -> Pose:

@@ -35,6 +35,9 @@ class Backend(abc.ABC):
     name: ClassVar[str] = "backend"
     nondeterministic: ClassVar[bool] = False
     """True where the same seed cannot reproduce a run (a real robot)."""
+    lockstep: bool = False
+    """True where robot time advances only inside ``wait``/``next_cycle`` (a lock-step simulator);
+    False where it runs on its own (a real robot, a real-time simulator)."""
 
     def __init__(self, model: RobotModel) -> None:
         self.model = model
@@ -47,7 +50,9 @@ class Backend(abc.ABC):
     def closed(self) -> bool:
         return self._closed
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> RobotState:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> RobotState:
         """Start an episode: the robot stopped, odometry at (0, 0, 0), and its first state.
 
         For a simulator this re-places the robot (``options={"pose": Pose(...)}`` chooses where, in

@@ -58,7 +58,7 @@ ARITY: dict[Op, int] = {
 class Command:
     """One motion command.
 
-    ``SETA``/``SETRA`` with a negative argument set the deceleration (its magnitude), as on the robot.
+    ``SETA``/``SETRA`` with a negative argument set the deceleration (its magnitude), as the robot.
     ``ENABLE`` and ``SONAR`` take 1 (on) or 0 (off). ``VEL2`` takes ``(left, right)`` in mm/s.
     """
 

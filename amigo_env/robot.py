@@ -1,0 +1,366 @@
+"""The Robot API: the thesis's adapter (Appendix B) made Pythonic, over any backend.
+
+Units are ARIA's: mm, degrees, mm/s, deg/s. A ``Robot`` is a connection to one robot::
+
+    with Robot("sim", world="room1", seed=1) as robot:      # or Robot("tcp://192.168.1.11:8101")
+        robot.move(500)
+        while not robot.is_move_done():
+            robot.sleep(100)
+
+Every way out stops the robot: ``disconnect()``, leaving a ``with`` block, garbage collection and
+interpreter exit all close the backend, and closing a backend stops the robot first.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import weakref
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from agents.behaviours import Avoid
+from amigo_env.errors import BackendClosed
+from amigo_env.state import Pose, RobotState
+from backends import BACKENDS, Backend, make_backend
+from backends import commands as cmd
+
+log = logging.getLogger(__name__)
+
+Behaviour = Callable[[RobotState], "cmd.Command | tuple[cmd.Command, ...] | None"]
+"""A reactive behaviour: the commands to send for one robot cycle."""
+
+
+def _connect(target: str | Backend, options: dict[str, Any]) -> Backend:
+    """A backend for ``target``: a registered name, an existing backend, or a robot address."""
+    if isinstance(target, Backend):
+        if options:
+            raise ValueError(f"options {sorted(options)} cannot apply to an existing backend")
+        return target
+    if target in BACKENDS:
+        return make_backend(target, **options)
+    # Anything else is where a robot listens: tcp://host:port, a pyserial URL, a device path,
+    # or a bare host name / IP address as the thesis's robot('192.168.1.11').
+    return make_backend("aria", port=target, **options)
+
+
+class Robot:
+    """A connection to one robot, simulated or real.
+
+    Args:
+        target: ``"sim"`` (default), ``"replay"``, an address (``"tcp://host:8101"``,
+            ``"192.168.1.11"``, ``"/dev/ttyUSB0"``, any pyserial URL) or a ``Backend`` instance
+            (for example a handle from ``SimWorld.add_robot`` to drive several robots in one world).
+        **options: backend options, e.g. ``world="room1"``, ``model="amigo-sh"``, ``seed=0``,
+            ``clock="lockstep"|"realtime"`` for the simulator.
+
+    Raises:
+        ConnectionFailed: the robot could not be reached ("connect failed").
+    """
+
+    def __init__(self, target: str | Backend = "sim", **options: Any) -> None:
+        self._backend = _connect(target, options)
+        self.model = self._backend.model
+        # Closing the backend on garbage collection or interpreter exit stops the robot.
+        self._finalizer = weakref.finalize(self, self._backend.close)
+        self._lock = threading.RLock()
+        self._locked_state: RobotState | None = None
+        self._behaviour: Behaviour | None = None
+        self._direct_motion = False
+        self._behaviour_thread: threading.Thread | None = None
+        self._behaviour_stop = threading.Event()
+        self._pending_sleep = 0.0
+        self._abs_max_trans_vel = self.model.top_vel
+        self._abs_max_rot_vel = self.model.top_rot_vel
+        self._trans_vel_max = self.model.vel_max
+        self._rot_vel_max = self.model.rot_vel_max
+        self._backend.reset()
+        self._backend.command(cmd.enable(True))
+
+    # ------------------------------------------------------------------ lifetime
+    def disconnect(self) -> None:
+        """Stop the robot and close the connection. Later calls on this robot raise
+        ``BackendClosed``; calling ``disconnect`` again does nothing."""
+        self._stop_behaviour_thread()
+        self._finalizer()
+
+    @property
+    def connected(self) -> bool:
+        return not self._backend.closed
+
+    def __enter__(self) -> Robot:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.disconnect()
+
+    @property
+    def backend(self) -> Backend:
+        """The backend behind this robot."""
+        return self._backend
+
+    # ------------------------------------------------------------------ reading
+    def snapshot(self) -> RobotState:
+        """A consistent record of one robot cycle (pose, sonar, stalls, ... together)."""
+        with self._lock:
+            if self._locked_state is not None:
+                return self._locked_state
+        return self._backend.read()
+
+    @contextmanager
+    def lock(self) -> Iterator[RobotState]:
+        """Freeze the readings while the block runs (the thesis's ``lock``/``unlock``)::
+
+        with robot.lock() as state:
+            pose, sonar = robot.get_pose(), robot.read_sonar()  # from the same cycle
+        """
+        state = self._backend.read()
+        with self._lock:
+            self._locked_state = state
+        try:
+            yield state
+        finally:
+            with self._lock:
+                self._locked_state = None
+
+    def get_pose(self) -> Pose:
+        """The believed pose by odometry: x mm, y mm, th deg (CCW, -180..180)."""
+        return self.snapshot().pose
+
+    def get_true_pose(self) -> Pose | None:
+        """The ground-truth pose where the backend knows it (simulator, replay), else None."""
+        return self.snapshot().true_pose
+
+    def read_sonar(self) -> np.ndarray:
+        """The latest range of every sonar (mm, a new array); no echo reads as the model's
+        maximum range (5000 mm on the AmigoBot)."""
+        return np.array(self.snapshot().sonar, dtype=np.float64)
+
+    def is_left_motor_stalled(self) -> bool:
+        return self.snapshot().left_stalled
+
+    def is_right_motor_stalled(self) -> bool:
+        return self.snapshot().right_stalled
+
+    def is_move_done(self) -> bool:
+        """No ``move`` in progress."""
+        return self.snapshot().move_done
+
+    def is_heading_done(self) -> bool:
+        """No ``set_heading``/``set_delta_heading`` in progress."""
+        return self.snapshot().heading_done
+
+    def get_vel(self) -> float:
+        """Translational speed (mm/s)."""
+        return self.snapshot().vel
+
+    def get_rot_vel(self) -> float:
+        """Rotational speed (deg/s, CCW)."""
+        return self.snapshot().rot_vel
+
+    def get_battery_voltage(self) -> float:
+        """Battery voltage (V)."""
+        return self.snapshot().battery
+
+    def get_time(self) -> float:
+        """Robot clock (s): simulated time, or seconds since connecting."""
+        return self.snapshot().time
+
+    # ------------------------------------------------------------------ moving
+    def move_to(self, x: float | Pose, y: float = 0.0, th: float = 0.0) -> None:
+        """Re-base the believed pose to (x mm, y mm, th deg) without moving the robot."""
+        pose = x if isinstance(x, Pose) else Pose(float(x), float(y), float(th))
+        self._backend.set_odometry(pose)
+
+    def set_vel2(self, left: float, right: float) -> None:
+        """Drive each wheel at its own speed (mm/s), capped by the absolute maximum."""
+        left, right = (
+            self._clamp(v, self._abs_max_trans_vel, "wheel speed") for v in (left, right)
+        )
+        self._direct(cmd.vel2(left, right))
+
+    def set_vel(self, vel: float) -> None:
+        """Translational speed (mm/s, + forward), capped by the absolute maximum."""
+        self._direct(cmd.vel(self._clamp(vel, self._abs_max_trans_vel, "velocity")))
+
+    def set_rot_vel(self, rot_vel: float) -> None:
+        """Rotational speed (deg/s, + counter-clockwise), capped by the absolute maximum."""
+        self._direct(
+            cmd.rot_vel(self._clamp(rot_vel, self._abs_max_rot_vel, "rotational velocity"))
+        )
+
+    def stop(self) -> None:
+        """Decelerate to a stop (translation and rotation to zero)."""
+        self._direct(cmd.stop())
+
+    def move(self, distance: float) -> None:
+        """Drive ``distance`` mm straight (negative: backwards); see ``is_move_done``."""
+        self._direct(cmd.move(distance))
+
+    def set_heading(self, heading: float) -> None:
+        """Turn to the absolute heading (deg) of the odometry frame; see ``is_heading_done``."""
+        self._direct(cmd.head(heading))
+
+    def set_delta_heading(self, delta: float) -> None:
+        """Turn by ``delta`` degrees from the current heading (+ counter-clockwise)."""
+        self._direct(cmd.delta_head(delta))
+
+    def enable_motors(self) -> None:
+        self._backend.command(cmd.enable(True))
+
+    def disable_motors(self) -> None:
+        self._backend.command(cmd.enable(False))
+
+    # ------------------------------------------------------------------ limits
+    @property
+    def absolute_max_trans_vel(self) -> float:
+        """Upper bound (mm/s) for every translational command, at most the model's top speed."""
+        return self._abs_max_trans_vel
+
+    @absolute_max_trans_vel.setter
+    def absolute_max_trans_vel(self, value: float) -> None:
+        self._abs_max_trans_vel = self._limit(value, self.model.top_vel, "absolute_max_trans_vel")
+        self.trans_vel_max = min(self._trans_vel_max, self._abs_max_trans_vel)
+
+    @property
+    def absolute_max_rot_vel(self) -> float:
+        """Upper bound (deg/s) for every rotational command, at most the model's top rate."""
+        return self._abs_max_rot_vel
+
+    @absolute_max_rot_vel.setter
+    def absolute_max_rot_vel(self, value: float) -> None:
+        self._abs_max_rot_vel = self._limit(value, self.model.top_rot_vel, "absolute_max_rot_vel")
+        self.rot_vel_max = min(self._rot_vel_max, self._abs_max_rot_vel)
+
+    @property
+    def trans_vel_max(self) -> float:
+        """Speed (mm/s) the robot uses for ``move`` and caps velocity commands at."""
+        return self._trans_vel_max
+
+    @trans_vel_max.setter
+    def trans_vel_max(self, value: float) -> None:
+        self._trans_vel_max = self._limit(value, self._abs_max_trans_vel, "trans_vel_max")
+        self._backend.command(cmd.Command(cmd.Op.SETV, (self._trans_vel_max,)))
+
+    @property
+    def rot_vel_max(self) -> float:
+        """Rate (deg/s) the robot uses for heading commands and caps rotation at."""
+        return self._rot_vel_max
+
+    @rot_vel_max.setter
+    def rot_vel_max(self, value: float) -> None:
+        self._rot_vel_max = self._limit(value, self._abs_max_rot_vel, "rot_vel_max")
+        self._backend.command(cmd.Command(cmd.Op.SETRV, (self._rot_vel_max,)))
+
+    # ------------------------------------------------------------------ behaviours
+    def avoid(self, velocity: float = 80.0) -> None:
+        """Start the built-in avoid-obstacle behaviour: constant ``velocity`` (mm/s) plus two
+        avoid-front actions, as the thesis used. A direct motion command (``set_vel``, ``move``,
+        ``stop``, ...) overrides it until ``clear_direct_motion()``."""
+        behaviour = Avoid(self.model, velocity=velocity, turn_rate=min(40.0, self._abs_max_rot_vel))
+
+        def avoid_step(state: RobotState) -> tuple[cmd.Command, ...]:
+            vel, rot_vel = behaviour(state.sonar)
+            return cmd.vel(vel), cmd.rot_vel(rot_vel)
+
+        self.run_behaviour(avoid_step)
+
+    def run_behaviour(self, behaviour: Behaviour) -> None:
+        """Run ``behaviour`` once per robot cycle: in ``sleep`` on a lock-step simulator, on a
+        background thread otherwise (a real robot or a real-time simulator)."""
+        self._backend.read()  # fails clearly after disconnect
+        self._stop_behaviour_thread()
+        with self._lock:
+            self._behaviour = behaviour
+            self._direct_motion = False
+        if not self._backend.lockstep:
+            self._behaviour_stop.clear()
+            self._behaviour_thread = threading.Thread(
+                target=self._behaviour_loop, name="amigo-behaviour", daemon=True
+            )
+            self._behaviour_thread.start()
+
+    def clear_direct_motion(self) -> None:
+        """Let a running behaviour drive again after a direct motion command."""
+        with self._lock:
+            self._direct_motion = False
+
+    # ------------------------------------------------------------------ time
+    def sleep(self, ms: float) -> None:
+        """Wait ``ms`` milliseconds of robot time (ARIA's ``ArUtil::sleep``); on a lock-step
+        simulator this is what advances the clock."""
+        if not (math.isfinite(ms) and ms >= 0):
+            raise ValueError(f"sleep takes a finite number of milliseconds >= 0, got {ms}")
+        seconds = ms / 1000.0
+        if not (self._backend.lockstep and self._behaviour is not None):
+            self._backend.wait(seconds)
+            return
+        self._pending_sleep += seconds
+        cycle = self.model.sip_cycle
+        while self._pending_sleep >= cycle - 1e-9:
+            self._pending_sleep -= cycle
+            self._step_behaviour(self._backend.next_cycle())
+
+    # ------------------------------------------------------------------ internals
+    def _direct(self, command: cmd.Command) -> None:
+        with self._lock:
+            self._direct_motion = True
+        self._backend.command(command)
+
+    def _step_behaviour(self, state: RobotState) -> None:
+        with self._lock:
+            behaviour = None if self._direct_motion else self._behaviour
+        if behaviour is None:
+            return
+        commands = behaviour(state)
+        if commands is None:
+            return
+        for command in commands if isinstance(commands, tuple) else (commands,):
+            self._backend.command(command)
+
+    def _behaviour_loop(self) -> None:
+        try:
+            while not self._behaviour_stop.is_set():
+                self._step_behaviour(self._backend.next_cycle())
+        except BackendClosed:
+            pass
+        except Exception:
+            log.exception("behaviour stopped by an error; stopping the robot")
+            self._backend.close()
+
+    def _stop_behaviour_thread(self) -> None:
+        thread = self._behaviour_thread
+        if thread is not None:
+            self._behaviour_stop.set()
+            thread.join(timeout=2.0 * self.model.sip_cycle + 1.0)
+            self._behaviour_thread = None
+        with self._lock:
+            self._behaviour = None
+
+    @staticmethod
+    def _clamp(value: float, limit: float, what: str) -> float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{what} must be finite, got {value}")
+        return max(-limit, min(limit, value))
+
+    @staticmethod
+    def _limit(value: float, top: float, what: str) -> float:
+        value = float(value)
+        if not (math.isfinite(value) and 0 < value <= top):
+            raise ValueError(f"{what} must be in (0, {top:g}], got {value}")
+        return value
+
+    def __repr__(self) -> str:
+        state = "connected" if self.connected else "disconnected"
+        return f"Robot({self._backend.name}, {self.model.name}, {state})"

@@ -1,0 +1,39 @@
+"""Suite-wide fixtures: no test may leave a thread or a socket behind."""
+
+from __future__ import annotations
+
+import gc
+import threading
+import time
+from collections.abc import Iterator
+
+import psutil
+import pytest
+
+
+def _open_sockets() -> set[tuple[object, ...]]:
+    return {
+        (c.fd, c.laddr, c.raddr)
+        for c in psutil.Process().net_connections(kind="inet")
+        if c.fd != -1 and c.status != psutil.CONN_TIME_WAIT
+    }
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads_or_sockets() -> Iterator[None]:
+    """Fail a test that leaves a thread running or an inet socket open."""
+    threads_before = set(threading.enumerate())
+    sockets_before = _open_sockets()
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        gc.collect()
+        leaked_threads = [
+            t for t in threading.enumerate() if t not in threads_before and t.is_alive()
+        ]
+        leaked_sockets = _open_sockets() - sockets_before
+        if not (leaked_threads or leaked_sockets) or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not leaked_threads, f"test left threads running: {[t.name for t in leaked_threads]}"
+    assert not leaked_sockets, f"test left sockets open: {sorted(map(str, leaked_sockets))}"
