@@ -1,0 +1,539 @@
+"""The simulator backend: robots in a pymunk world, each with firmware, odometry and sonar.
+
+A ``SimWorld`` holds the walls, the physics and every robot; ``SimWorld.add_robot`` returns one
+``SimBackend`` handle per robot. ``SimBackend(...)`` on its own builds a private one-robot world.
+
+The world runs in robot cycles of ``model.sip_cycle`` (100 ms). Each cycle every robot's firmware
+turns its commands into the wheel setpoints for the cycle's end; the physics moves the bodies (in
+substeps of ``1 / physics_hz``, 50 Hz by default, when anything is within reach of a wall or
+another robot; see ``backends.sim.physics``); the encoders count each step's actual wheel travel;
+then the sonars fire and every robot's ``RobotState`` for that cycle is built, once.
+
+Two clocks: ``"lockstep"`` advances only when a handle waits (deterministic, as fast as the
+machine allows); ``"realtime"`` runs a background thread that steps the world at wall-clock speed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from amigo_env.errors import BackendClosed, ConfigError, PlacementError
+from amigo_env.models import RobotModel, get_model
+from amigo_env.state import Pose, RobotState
+from backends.base import Backend
+from backends.commands import Command, Op
+from backends.firmware import Firmware
+from backends.sim.odometry import Odometry, OdometryNoise, get_odometry_noise
+from backends.sim.physics import Physics, RobotBody
+from backends.sim.sonar import SonarArray, SonarConfig
+from backends.sim.worlds import World, load_world
+
+log = logging.getLogger(__name__)
+
+CLOCKS = ("lockstep", "realtime")
+
+BATTERY_DRAIN = 0.3 / 3600.0
+"""Battery voltage lost per second of simulated time (V/s): 0.3 V an hour."""
+
+PLACEMENT_CLEARANCE = 50.0
+"""Extra clearance (mm) beyond the body's radius when sampling a random start pose."""
+
+
+class SimRobot:
+    """One robot of a ``SimWorld``: firmware, physics body, odometry, and its latest state."""
+
+    def __init__(
+        self,
+        world: SimWorld,
+        model: RobotModel,
+        name: str,
+        body: RobotBody,
+        rng: np.random.Generator,
+        keepalive: bool,
+        sonar_array: SonarArray,
+        index: int,
+        home: Pose,
+    ) -> None:
+        self.world = world
+        self.home = home  # where ``reset`` puts the robot back: where it was added
+        self.sonar_array = sonar_array
+        self.slot = np.array([index])  # this robot's row in the world's sonar circles
+        self.model = model
+        self.name = name
+        self.body = body
+        self.rng = rng
+        self.keepalive = keepalive
+        self.firmware = Firmware(model)
+        self.odometry = Odometry(model, world.odometry_noise, rng)
+        self.sonar = np.full(model.sonar_count, model.sonar_max_range)
+        self.sonar.flags.writeable = False
+        self.battery = model.battery
+        self.state = self.build_state()
+
+    def command(self, cmd: Command) -> None:
+        if cmd.op is Op.SETO:
+            self.odometry.reset()
+        self.firmware.command(cmd)
+
+    def plan(self, cycle: float) -> None:
+        """Run the firmware for the coming cycle: its setpoints become the body's drive."""
+        odo = self.odometry
+        left, right = self.firmware.update(cycle, (odo.x, odo.y, odo.th_deg))
+        self.body.set_setpoints(left, right, self.firmware.motors_enabled)
+
+    def count_wheels(self) -> None:
+        """Feed the encoders the actual wheel travel of every step of the last cycle."""
+        update = self.odometry.update
+        for left, right in self.body.travel:
+            update(left, right)
+
+    def build_state(self) -> RobotState:
+        odo, body, fw = self.odometry, self.body, self.firmware
+        x, y, th = body.pose
+        return RobotState(
+            time=self.world.time,
+            cycle=self.world.cycle,
+            pose=Pose(odo.x, odo.y, math.degrees(odo.th)),
+            left_vel=body.left_vel,
+            right_vel=body.right_vel,
+            vel=(body.left_vel + body.right_vel) / 2.0,
+            rot_vel=math.degrees((body.right_vel - body.left_vel) / self.model.wheel_base),
+            sonar=self.sonar,
+            left_stalled=body.left_stalled,
+            right_stalled=body.right_stalled,
+            motors_enabled=fw.motors_enabled,
+            move_done=fw.move_done,
+            heading_done=fw.heading_done,
+            battery=self.battery,
+            true_pose=Pose(x, y, math.degrees(th)),
+        )
+
+
+class SimWorld:
+    """A simulated world that any number of robots share.
+
+    Args:
+        world: a built-in world name (``room1``, ``room2``, ``box``, ``random``), a map file, or a
+            ``World``.
+        seed: seeds the world (a random world's layout) and the robots' noise generators.
+        clock: ``"lockstep"`` or ``"realtime"``.
+        physics_hz: physics steps per second near walls and robots; a whole number of steps
+            must fit in a robot cycle. At first contact a body overlaps a wall by up to one step's
+            travel (20 mm at 1000 mm/s and 50 Hz), so keep it at 50 Hz or more.
+        odometry: odometry noise preset (``none``, ``default``, ``high``) or ``OdometryNoise``.
+        sonar: the sonar beam model (``SonarConfig()`` by default).
+
+    Attributes:
+        time: simulated seconds since the world was built.
+        cycle: robot cycles since the world was built.
+    """
+
+    def __init__(
+        self,
+        world: str | Path | World = "room1",
+        *,
+        seed: int | None = None,
+        clock: str = "lockstep",
+        physics_hz: float = 50.0,
+        odometry: str | OdometryNoise = "default",
+        sonar: SonarConfig | None = None,
+    ) -> None:
+        if clock not in CLOCKS:
+            raise ConfigError(f"unknown clock {clock!r}; valid clocks: {list(CLOCKS)}")
+        if not (
+            isinstance(physics_hz, int | float) and math.isfinite(physics_hz) and physics_hz > 0
+        ):
+            raise ValueError(f"physics_hz must be a positive number, got {physics_hz!r}")
+        self.world = world if isinstance(world, World) else load_world(world, seed=seed)
+        self.clock = clock
+        self.physics_hz = float(physics_hz)
+        self.odometry_noise = get_odometry_noise(odometry)
+        self.sonar_config = sonar if sonar is not None else SonarConfig()
+        self._seeds = np.random.SeedSequence(seed)
+        self.physics: Physics | None = None  # built with the first robot, which sets the cycle
+        self.robots: list[SimRobot] = []
+        self._handles: list[SimBackend] = []
+        self._sonars: dict[RobotModel, SonarArray] = {}
+        self.cycle_time: float | None = None
+        self.substeps = 0
+        self.time = 0.0
+        self.cycle = 0
+        self._debt = 0.0  # lock-step time asked for but not yet a whole cycle (s)
+        self.lock = threading.RLock()
+        self._cycle_done = threading.Condition(self.lock)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.closed = False
+
+    # ----------------------------------------------------------------- robots
+    def add_robot(
+        self,
+        model: str | RobotModel = "amigo-sh",
+        pose: Pose | None = None,
+        name: str | None = None,
+        *,
+        keepalive: bool = True,
+    ) -> SimBackend:
+        """Put a robot into the world and return its handle.
+
+        Args:
+            model: robot model name, TOML path, or ``RobotModel``.
+            pose: where (world mm, mm, deg); the world's start pose by default.
+            name: a label for logs (``robot0``, ``robot1``, ... by default).
+            keepalive: feed the firmware watchdog every cycle, as ARIA's client does; set False
+                when a remote client must keep the robot alive itself (the served simulator).
+
+        Raises:
+            PlacementError: the pose is inside a wall, on another robot, or outside the world.
+        """
+        return SimBackend(model, sim=self, pose=pose, name=name, keepalive=keepalive)
+
+    def _attach(
+        self,
+        model: RobotModel,
+        pose: Pose | None,
+        name: str | None,
+        keepalive: bool,
+        seed: int | None = None,
+    ) -> SimRobot:
+        """Add a robot; its noise generator is seeded from ``seed``, or spawned from the world's."""
+        with self.lock:
+            self._check_open()
+            self._set_cycle(model.sip_cycle)
+            assert self.physics is not None
+            pose = self.world.start_pose if pose is None else pose
+            body = self.physics.add_robot(model, pose.x, pose.y, math.radians(pose.th))
+            rng = np.random.default_rng(self._seeds.spawn(1)[0] if seed is None else seed)
+            if model not in self._sonars:
+                self._sonars[model] = SonarArray(model, self.world.geometry, self.sonar_config)
+            robot = SimRobot(
+                self,
+                model,
+                name or f"robot{len(self.robots)}",
+                body,
+                rng,
+                keepalive,
+                self._sonars[model],
+                len(self.robots),
+                pose,
+            )
+            self.robots.append(robot)
+            self._fire_sonars()
+            robot.state = robot.build_state()
+            if self.clock == "realtime" and self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._run_realtime, name=f"sim-world-{id(self):x}"
+                )
+                self._thread.start()
+            return robot
+
+    def _set_cycle(self, cycle: float) -> None:
+        if self.cycle_time is None:
+            steps = self.physics_hz * cycle
+            if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+                raise ConfigError(
+                    f"physics_hz {self.physics_hz:g} does not give a whole number of steps per "
+                    f"{cycle * 1000:g} ms robot cycle"
+                )
+            self.cycle_time = cycle
+            self.substeps = round(steps)
+            self.physics = Physics(self.world.geometry, self.substeps)
+        elif cycle != self.cycle_time:
+            raise ConfigError(
+                f"all robots of a world share one cycle; {cycle * 1000:g} ms differs from "
+                f"{self.cycle_time * 1000:g} ms"
+            )
+
+    def reset_robot(self, robot: SimRobot, seed: int | None, options: dict[str, Any]) -> RobotState:
+        """Re-place a robot, zero its odometry, reset its firmware and (with ``seed``) reseed it.
+
+        Options: ``pose`` (a ``Pose`` in the world frame) or ``random_pose=True`` (a free pose
+        drawn with the robot's generator); by default the pose the robot was added at.
+        """
+        unknown = sorted(set(options) - {"pose", "random_pose"})
+        if unknown:
+            raise ConfigError(f"unknown reset options {unknown}; valid: ['pose', 'random_pose']")
+        with self.lock:
+            if seed is not None:
+                robot.rng = np.random.default_rng(seed)
+                robot.odometry.reseed(robot.rng)
+            pose = options.get("pose")
+            if pose is not None and not isinstance(pose, Pose):
+                raise ConfigError(f"reset option 'pose' must be a Pose, got {pose!r}")
+            if options.get("random_pose"):
+                if pose is not None:
+                    raise ConfigError("reset options 'pose' and 'random_pose' exclude each other")
+                self._place_randomly(robot)
+            else:
+                self._place(robot, robot.home if pose is None else pose)
+            robot.firmware.reset()
+            robot.odometry.reset()
+            robot.battery = robot.model.battery
+            if len(self.robots) == 1:
+                # A robot alone in its world restarts the clock, so a seeded episode is repeatable.
+                self.time = 0.0
+                self.cycle = 0
+                self._debt = 0.0
+            self._fire_sonars([robot])
+            robot.state = robot.build_state()
+            return robot.state
+
+    def _place(self, robot: SimRobot, pose: Pose) -> None:
+        """Put a robot at ``pose`` (world frame) with a fresh physics body.
+
+        Fresh bodies and joints carry no warm-started impulses, so a reset run repeats bit for bit;
+        a robot alone in its world also gets a fresh space (no cached wall contacts).
+
+        Raises:
+            PlacementError: the robot then stays where it was.
+        """
+        old = robot.body.pose
+        physics = self.physics
+        assert physics is not None
+        if len(self.robots) == 1:
+            physics = self.physics = Physics(self.world.geometry, self.substeps)
+        else:
+            physics.remove_robot(robot.body)
+        try:
+            robot.body = physics.add_robot(robot.model, pose.x, pose.y, math.radians(pose.th))
+        except PlacementError:
+            robot.body = physics.add_robot(robot.model, *old)
+            raise
+
+    def _place_randomly(self, robot: SimRobot) -> None:
+        clearance = robot.model.radius + PLACEMENT_CLEARANCE
+        for _ in range(100):
+            try:
+                self._place(robot, self.world.sample_free_pose(robot.rng, clearance))
+            except PlacementError:
+                continue
+            return
+        raise PlacementError(f"found no free pose for a {robot.model.name} in 100 tries")
+
+    # ----------------------------------------------------------------- stepping
+    def step_cycle(self) -> None:
+        """Advance the world by one robot cycle (call with ``lock`` held)."""
+        self.move_robots()
+        self._fire_sonars()
+        self.finish_cycle()
+
+    def move_robots(self) -> None:
+        """The first part of a cycle: firmware, physics, clock and encoders (``lock`` held).
+
+        ``step_cycle`` then fires the sonars and calls ``finish_cycle``; a caller that fires the
+        sonars of many worlds in one batch calls the two halves itself.
+        """
+        assert self.cycle_time is not None and self.physics is not None
+        cycle = self.cycle_time
+        for robot in self.robots:
+            robot.plan(cycle)
+        self.physics.cycle(cycle)
+        self.cycle += 1
+        self.time = self.cycle * cycle  # not a running sum: no drift over long runs
+        for robot in self.robots:
+            robot.count_wheels()
+
+    def finish_cycle(self) -> None:
+        """The last part of a cycle, after the sonars fired: every robot's state (``lock`` held)."""
+        assert self.cycle_time is not None
+        for robot in self.robots:
+            if robot.keepalive:
+                robot.firmware.keep_alive()
+            robot.battery = max(robot.battery - BATTERY_DRAIN * self.cycle_time, 0.0)
+            robot.state = robot.build_state()
+        if self._thread is not None:
+            self._cycle_done.notify_all()
+
+    def _fire_sonars(self, robots: list[SimRobot] | None = None) -> None:
+        """New sonar readings for ``robots`` (default all) whose sonar is enabled."""
+        assert self.physics is not None
+        circles = None
+        if len(self.robots) > 1:
+            circles = self.physics.circles([r.body for r in self.robots])
+        for robot in self.robots if robots is None else robots:
+            if not robot.firmware.sonar_enabled:
+                continue
+            # Each robot's noise comes from its own generator, so robots do not disturb each other.
+            ranges = robot.sonar_array.measure(
+                np.array([robot.body.pose]),
+                robot.rng,
+                circles,
+                None if circles is None else robot.slot,
+            )[0]
+            ranges.flags.writeable = False
+            robot.sonar = ranges
+
+    def advance(self, seconds: float) -> None:
+        """Lock-step only: let ``seconds`` pass, in whole robot cycles (fractions carry over)."""
+        if self.clock != "lockstep":
+            raise ConfigError("advance() is for the lockstep clock; the realtime clock runs itself")
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise ValueError(f"seconds must be finite and >= 0, got {seconds}")
+        with self.lock:
+            self._check_open()
+            if self.cycle_time is None:
+                return
+            self._debt += seconds
+            cycles = math.floor(self._debt / self.cycle_time + 1e-9)
+            self._debt = max(self._debt - cycles * self.cycle_time, 0.0)
+            for _ in range(cycles):
+                self.step_cycle()
+
+    def next_cycle(self) -> None:
+        """Lock-step: step one cycle. Realtime: block until the running thread completes one."""
+        with self.lock:
+            self._check_open()
+            if self.clock == "lockstep":
+                self.step_cycle()
+                return
+            target = self.cycle + 1
+            while self.cycle < target and not self.closed:
+                if self._thread is None or not self._thread.is_alive():
+                    raise BackendClosed("the simulated world's clock has stopped (see the log)")
+                self._cycle_done.wait(1.0)
+            self._check_open()
+
+    def _run_realtime(self) -> None:
+        assert self.cycle_time is not None
+        start = time.monotonic()
+        done = 0
+        main = threading.main_thread()
+        while not self._stop.is_set() and main.is_alive():
+            done += 1
+            delay = start + done * self.cycle_time - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            elif delay < -1.0:
+                # Far behind (a paused process): skip ahead instead of racing to catch up.
+                start = time.monotonic() - done * self.cycle_time
+            if self._stop.is_set():
+                break
+            with self.lock:
+                try:
+                    self.step_cycle()
+                except Exception:
+                    log.exception("simulator cycle failed; stopping the realtime clock")
+                    break
+
+    # ----------------------------------------------------------------- closing
+    def _check_open(self) -> None:
+        if self.closed:
+            raise BackendClosed("the simulated world is closed")
+
+    def close(self) -> None:
+        """Stop every robot and the realtime thread; safe to call more than once."""
+        with self.lock:
+            if self.closed:
+                return
+            self.closed = True
+            for robot in self.robots:
+                robot.firmware.command(Command(Op.ESTOP))
+            self._cycle_done.notify_all()
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join()
+        for handle in self._handles:
+            handle.close()
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SimBackend(Backend):
+    """A simulated robot behind the backend contract.
+
+    Args:
+        model: robot model name, TOML path, or ``RobotModel``.
+        world: world name, map file or ``World`` for a private world (ignored with ``sim``).
+        seed: seeds this robot's noise and, for a private world, the world (a random room).
+        clock: ``"lockstep"`` or ``"realtime"`` for a private world.
+        pose: start pose (world mm, mm, deg); the world's start pose by default.
+        odometry: odometry noise preset or ``OdometryNoise`` for a private world.
+        sonar: sonar beam model for a private world.
+        physics_hz: physics rate for a private world.
+        sim: a shared ``SimWorld`` to join instead of building a private one.
+        name: the robot's label in a shared world.
+        keepalive: feed the firmware watchdog every cycle, as ARIA's client does.
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        model: str | RobotModel = "amigo-sh",
+        world: str | Path | World = "room1",
+        *,
+        seed: int | None = None,
+        clock: str = "lockstep",
+        pose: Pose | None = None,
+        odometry: str | OdometryNoise = "default",
+        sonar: SonarConfig | None = None,
+        physics_hz: float = 50.0,
+        sim: SimWorld | None = None,
+        name: str | None = None,
+        keepalive: bool = True,
+    ) -> None:
+        resolved = get_model(model)
+        super().__init__(resolved)
+        self._owns_world = sim is None
+        if sim is None:
+            sim = SimWorld(
+                world, seed=seed, clock=clock, physics_hz=physics_hz, odometry=odometry, sonar=sonar
+            )
+        self.sim = sim
+        self.lockstep = sim.clock == "lockstep"
+        try:
+            # The robot draws from a generator seeded with ``seed`` itself, the same one
+            # ``reset(seed=seed)`` makes.
+            self._robot = sim._attach(resolved, pose, name, keepalive, seed)
+        except BaseException:
+            self._closed = True
+            if self._owns_world:
+                sim.close()
+            raise
+        sim._handles.append(self)
+
+    @property
+    def robot(self) -> SimRobot:
+        """The simulated robot (firmware, body, odometry) behind this handle."""
+        return self._robot
+
+    def _reset(self, seed: int | None, options: dict[str, Any]) -> RobotState:
+        self.sim._check_open()
+        return self.sim.reset_robot(self._robot, seed, options)
+
+    def _command(self, cmd: Command) -> None:
+        with self.sim.lock:
+            self.sim._check_open()
+            self._robot.command(cmd)
+
+    def _read(self) -> RobotState:
+        return self._robot.state
+
+    def _wait(self, seconds: float) -> RobotState:
+        if self.sim.clock == "lockstep":
+            self.sim.advance(seconds)
+        else:
+            self.sim._check_open()
+            time.sleep(seconds)
+        return self._robot.state
+
+    def _next_cycle(self) -> RobotState:
+        self.sim.next_cycle()
+        return self._robot.state
+
+    def _close(self) -> None:
+        with self.sim.lock:
+            self._robot.firmware.command(Command(Op.ESTOP))
+        if self._owns_world:
+            self.sim.close()
