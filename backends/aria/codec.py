@@ -1,0 +1,588 @@
+"""The ARCOS/AmigoSH packet codec: pure functions and a byte-fed decoder, no I/O.
+
+A packet on the wire is ``FA FB``, a length byte N (the bytes after it: type + data + 2 checksum
+bytes), the type or command byte, the data, and a big-endian checksum. Data integers are
+little-endian. Client command arguments are a type byte (0x3B positive, 0x1B negative magnitude,
+0x2B string) followed by the value. See ``docs/real-robot.md`` for the protocol summary.
+
+Conversion to user units (mm, mm/s, deg) uses the robot model's factors, as ARIA does: SIP positions
+and speeds are scaled by ``dist_conv``/``vel_conv``, sonar by ``range_conv``, headings by
+``angle_conv`` (4096 units per turn). Motion commands are sent in user units, as ARIA sends them.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+from amigo_env.errors import ProtocolError
+from amigo_env.models import RobotModel
+from amigo_env.state import RobotState
+from backends.commands import Command, Op
+
+HEADER = b"\xfa\xfb"
+MAX_PACKET = 200
+"""Largest packet the protocol specification allows, header and checksum included (bytes)."""
+
+PACKET_TIMEOUT = 0.1
+"""A receiver gives up on a half-received packet after this long without bytes (s), as ARIA."""
+
+
+class ArgType(IntEnum):
+    """Argument type byte of a client command."""
+
+    INT = 0x3B
+    NEG_INT = 0x1B
+    STR = 0x2B
+
+
+class Cmd(IntEnum):
+    """Command numbers used by the session (the motion ones are ``backends.commands.Op``)."""
+
+    SYNC0 = 0
+    SYNC1 = 1
+    SYNC2 = 2
+    PULSE = 0
+    OPEN = 1
+    CLOSE = 2
+    POLLING = 3
+    SAY = 15
+    CONFIG = 18
+    ENCODER = 19
+    IOREQUEST = 40
+    HOSTBAUD = 50
+    BATTERYINFO = 62
+
+
+class PacketType(IntEnum):
+    """Robot-to-client packet types."""
+
+    SIP_STOPPED = 0x32
+    SIP_MOVING = 0x33
+    CONFIG = 0x20
+    ENCODER = 0x90
+    RESET = 0xFF
+    RESET_DATA = 0xFE
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """One checked packet: its type (or command) byte and its data bytes."""
+
+    type: int
+    data: bytes = b""
+
+
+def is_sip(packet_type: int) -> bool:
+    """Motor packets (SIPs) are types 0x30-0x3F; ARIA treats 0x32 and 0x33 alike."""
+    return packet_type & 0xF0 == 0x30
+
+
+# --------------------------------------------------------------------------- framing
+def checksum(body: bytes | bytearray | memoryview) -> int:
+    """The 16-bit ARCOS checksum of the bytes from the type byte to the last data byte.
+
+    Big-endian byte pairs are added modulo 2**16; an odd last byte is XORed into the low byte.
+    """
+    n = len(body)
+    pairs = n // 2
+    total = sum(struct.unpack_from(f">{pairs}H", body)) & 0xFFFF if pairs else 0
+    if n % 2:
+        total ^= body[n - 1]
+    return total
+
+
+def frame(packet_type: int, data: bytes = b"") -> bytes:
+    """A complete packet: header, length, type, data, big-endian checksum."""
+    if not 0 <= packet_type <= 0xFF:
+        raise ValueError(f"packet type must be a byte, got {packet_type}")
+    body = bytes((packet_type,)) + data
+    if len(body) + 5 > MAX_PACKET:
+        raise ValueError(f"packet of {len(body) + 5} bytes exceeds the {MAX_PACKET}-byte maximum")
+    return HEADER + bytes((len(body) + 2,)) + body + checksum(body).to_bytes(2, "big")
+
+
+# --------------------------------------------------------------------------- client commands
+def round_short(value: float) -> int:
+    """ARIA's rounding of a user value to a command integer (half away from zero)."""
+    return int(math.copysign(math.floor(abs(value) + 0.5), value))
+
+
+def encode_int(value: int) -> bytes:
+    """A signed integer argument: 0x3B + value, or 0x1B + magnitude; little-endian 2 bytes."""
+    if not -0x8000 <= value <= 0x7FFF:
+        raise ValueError(f"integer argument {value} is outside -32768..32767")
+    if value >= 0:
+        return bytes((ArgType.INT,)) + value.to_bytes(2, "little")
+    return bytes((ArgType.NEG_INT,)) + (-value).to_bytes(2, "little")
+
+
+def encode_str(text: bytes) -> bytes:
+    """A string argument: 0x2B, a length byte, the bytes (no trailing NUL, as ARIA's comStrN)."""
+    if len(text) > 199:
+        raise ValueError(f"string argument of {len(text)} bytes exceeds 199")
+    return bytes((ArgType.STR, len(text))) + text
+
+
+def command_packet(number: int, arg: int | bytes | None = None) -> bytes:
+    """A client command with no argument, an integer argument, or a string argument (bytes)."""
+    if arg is None:
+        return frame(number)
+    if isinstance(arg, bytes):
+        return frame(number, encode_str(arg))
+    return frame(number, encode_int(arg))
+
+
+def pack_vel2(left: float, right: float, divisor: float) -> int:
+    """VEL2's argument: high byte left, low byte right, each a signed byte of ``divisor`` mm/s.
+
+    The two bytes form a 16-bit two's-complement word, returned as the signed integer ARIA sends.
+    """
+    lb = max(-128, min(127, round_short(left / divisor)))
+    rb = max(-128, min(127, round_short(right / divisor)))
+    word = ((lb & 0xFF) << 8) | (rb & 0xFF)
+    return word - 0x10000 if word & 0x8000 else word
+
+
+def unpack_vel2(value: int, divisor: float) -> tuple[float, float]:
+    """Left and right wheel speeds (mm/s) from VEL2's signed argument (see ``pack_vel2``)."""
+    word = value & 0xFFFF
+    left = (word >> 8) - 256 if word & 0x8000 else word >> 8
+    low = word & 0xFF
+    right = low - 256 if low & 0x80 else low
+    return left * divisor, right * divisor
+
+
+def encode_command(cmd: Command, model: RobotModel) -> bytes:
+    """The packet for one motion ``Command`` (its ``Op`` is the command number)."""
+    if cmd.op is Op.VEL2:
+        left, right = cmd.args
+        return command_packet(cmd.op, pack_vel2(left, right, model.vel2_divisor))
+    if not cmd.args:
+        return command_packet(cmd.op)
+    return command_packet(cmd.op, round_short(cmd.arg))
+
+
+def decode_arg(packet: Packet) -> int | bytes | None:
+    """The argument of a client command: None, a signed int, or string bytes.
+
+    Raises:
+        ProtocolError: an unknown argument type or a truncated argument.
+    """
+    data = packet.data
+    if not data:
+        return None
+    kind = data[0]
+    if kind in (ArgType.INT, ArgType.NEG_INT):
+        if len(data) < 3:
+            raise ProtocolError(f"command {packet.type}: truncated integer argument", data)
+        magnitude = data[1] | data[2] << 8
+        return magnitude if kind == ArgType.INT else -magnitude
+    if kind == ArgType.STR:
+        if len(data) < 2 or len(data) < 2 + data[1]:
+            raise ProtocolError(f"command {packet.type}: truncated string argument", data)
+        return bytes(data[2 : 2 + data[1]])
+    raise ProtocolError(f"command {packet.type}: unknown argument type 0x{kind:02x}", data)
+
+
+def decode_command(packet: Packet, model: RobotModel) -> Command | None:
+    """The motion ``Command`` a client packet carries, or None for a non-motion command.
+
+    Raises:
+        ProtocolError: a malformed argument, or a motion command with a missing or string argument.
+        ValueError: an argument the command does not accept (e.g. ENABLE 5).
+    """
+    try:
+        op = Op(packet.type)
+    except ValueError:
+        return None
+    arg = decode_arg(packet)
+    if op in (Op.PULSE, Op.STOP, Op.ESTOP, Op.SETO):
+        # ARIA sends E_STOP with an int 1 sometimes and AMRISim extends SETO; the argument is moot.
+        return Command(op)
+    if not isinstance(arg, int):
+        raise ProtocolError(f"{op.name} needs an integer argument", packet.data)
+    if op is Op.VEL2:
+        return Command(op, unpack_vel2(arg, model.vel2_divisor))
+    return Command(op, (arg,))
+
+
+# --------------------------------------------------------------------------- byte-fed decoder
+class Decoder:
+    """Turns a byte stream into checked packets; bounded memory whatever it is fed.
+
+    Bytes before a header are skipped, a packet with a wrong checksum is dropped and counted and
+    the search for the next header resumes one byte after the bad one's start, so a real packet
+    swallowed by a garbage header is still found. A packet that stalls for ``PACKET_TIMEOUT``
+    (when ``feed`` is given the time) is abandoned the same way.
+
+    Attributes:
+        packets: good packets decoded so far.
+        bad_checksums: packets dropped for a wrong checksum.
+        bad_lengths: headers dropped for an impossible length byte.
+        skipped: bytes skipped while looking for a header.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._last_time: float | None = None
+        self.packets = 0
+        self.bad_checksums = 0
+        self.bad_lengths = 0
+        self.skipped = 0
+
+    @property
+    def pending(self) -> int:
+        """Bytes held while waiting for the rest of a packet (never more than 257)."""
+        return len(self._buf)
+
+    def feed(self, data: bytes, now: float | None = None) -> list[Packet]:
+        """Add received bytes and return the complete, checked packets they finish.
+
+        Args:
+            data: the bytes just received (may be empty, to let a stalled packet time out).
+            now: the current time (s, monotonic), to abandon a packet stalled mid-way.
+        """
+        out: list[Packet] = []
+        if now is not None:
+            last = self._last_time
+            if self._buf and last is not None and now - last > PACKET_TIMEOUT:
+                # Held bytes went stale: give up partial packets, keep any complete one inside.
+                out = self._scan(stale=True)
+            if data:
+                self._last_time = now
+        self._buf += data
+        out += self._scan(stale=False)
+        return out
+
+    def _scan(self, *, stale: bool) -> list[Packet]:
+        buf = self._buf
+        out: list[Packet] = []
+        pos = 0
+        end = len(buf)
+        while True:
+            start = buf.find(HEADER, pos)
+            if start < 0:
+                # Keep a trailing first header byte: the next chunk may complete it.
+                keep = end - 1 if not stale and end > pos and buf[end - 1] == 0xFA else end
+                self.skipped += keep - pos
+                pos = keep
+                break
+            self.skipped += start - pos
+            pos = start
+            length = buf[pos + 2] if end - pos >= 3 else None
+            if length is not None and length < 3:
+                self.bad_lengths += 1
+                pos += 1
+                continue
+            stop = pos + 3 + (length or 0)
+            if length is None or stop > end:
+                if not stale:
+                    break  # wait for the rest
+                self.skipped += 1  # abandoned: rescan from its second byte
+                pos += 1
+                continue
+            body = memoryview(buf)[pos + 3 : stop - 2]
+            good = checksum(body) == (buf[stop - 2] << 8 | buf[stop - 1])
+            if good:
+                out.append(Packet(buf[pos + 3], bytes(body[1:])))
+                body.release()
+                pos = stop
+            else:
+                body.release()
+                self.bad_checksums += 1
+                pos += 1
+        del buf[:pos]
+        self.packets += len(out)
+        return out
+
+
+# --------------------------------------------------------------------------- SIP
+@dataclass(frozen=True, slots=True)
+class Sip:
+    """A standard SIP (motor packet) in raw robot units, as on the wire.
+
+    Attributes:
+        x / y: odometry position counters (unsigned 16-bit; ARIA uses the low 15 bits).
+        th: heading counter (signed 16-bit; 4096 per turn).
+        left_vel / right_vel: wheel speeds (signed, VelConvFactor units).
+        battery: decivolts.
+        stall: stall and bumper bits (bit 0 left motor, bit 8 right motor).
+        control: heading setpoint counter (legacy).
+        flags: bit 0 motors enabled, bits 1-4 sonar arrays enabled.
+        compass: 2-degree units.
+        sonar: (number, range) pairs in this SIP, in order.
+        tail: the optional fields after the sonar readings that were present, by name.
+    """
+
+    x: int
+    y: int
+    th: int
+    left_vel: int
+    right_vel: int
+    battery: int
+    stall: int
+    control: int
+    flags: int
+    compass: int
+    sonar: tuple[tuple[int, int], ...]
+    tail: dict[str, int] = field(default_factory=dict)
+    moving: bool = False
+
+
+_SIP_HEAD = struct.Struct("<HHhhhBHhHBB")
+_SONAR = struct.Struct("<BH")
+_TAIL_GROUP = struct.Struct("<BBBBB")
+_TAIL: tuple[tuple[str, struct.Struct], ...] = (
+    ("battery_x10", struct.Struct("<H")),
+    ("charge_state", struct.Struct("<B")),
+    ("rot_vel", struct.Struct("<h")),
+    ("fault_flags", struct.Struct("<H")),
+    ("lat_vel", struct.Struct("<h")),
+    ("temperature", struct.Struct("<b")),
+    ("state_of_charge", struct.Struct("<B")),
+    ("uc_time", struct.Struct("<I")),
+    ("flags3", struct.Struct("<I")),
+)
+"""Optional SIP fields after GRIP..DIGOUT, in wire order; each is read only if present."""
+_TAIL_GROUP_NAMES = ("grip_state", "anport", "analog", "digin", "digout")
+
+
+def encode_sip(sip: Sip) -> bytes:
+    """A complete SIP packet (type 0x33 when moving, else 0x32)."""
+    parts = [
+        _SIP_HEAD.pack(
+            sip.x & 0xFFFF,
+            sip.y & 0xFFFF,
+            _wrap16(sip.th),
+            sip.left_vel,
+            sip.right_vel,
+            sip.battery,
+            sip.stall,
+            sip.control,
+            sip.flags,
+            sip.compass,
+            len(sip.sonar),
+        )
+    ]
+    parts += [_SONAR.pack(number, rng) for number, rng in sip.sonar]
+    tail = sip.tail
+    if tail:
+        parts.append(_TAIL_GROUP.pack(*(tail.get(name, 0) for name in _TAIL_GROUP_NAMES)))
+        for name, fmt in _TAIL:
+            if name not in tail:
+                break
+            parts.append(fmt.pack(tail[name]))
+    packet_type = PacketType.SIP_MOVING if sip.moving else PacketType.SIP_STOPPED
+    return frame(packet_type, b"".join(parts))
+
+
+def decode_sip(packet: Packet) -> Sip:
+    """A SIP from a motor packet, reading the optional tail only while bytes remain (as ARIA).
+
+    Raises:
+        ProtocolError: the packet is too short for its fixed part or its sonar readings.
+    """
+    data = packet.data
+    if len(data) < _SIP_HEAD.size:
+        raise ProtocolError(f"SIP of {len(data)} data bytes is too short", data)
+    x, y, th, lv, rv, battery, stall, control, flags, compass, count = _SIP_HEAD.unpack_from(data)
+    if count & 0x80:  # ARIA reads the count as a signed byte
+        count = 0
+    pos = _SIP_HEAD.size
+    if len(data) < pos + 3 * count:
+        raise ProtocolError(f"SIP announces {count} sonar readings but is too short", data)
+    sonar = tuple(_SONAR.unpack_from(data, pos + 3 * k) for k in range(count))
+    pos += 3 * count
+    tail: dict[str, int] = {}
+    if len(data) >= pos + _TAIL_GROUP.size:
+        tail.update(zip(_TAIL_GROUP_NAMES, _TAIL_GROUP.unpack_from(data, pos), strict=True))
+        pos += _TAIL_GROUP.size
+        for name, fmt in _TAIL:
+            if len(data) < pos + fmt.size:
+                break
+            tail[name] = fmt.unpack_from(data, pos)[0]
+            pos += fmt.size
+    return Sip(
+        x, y, th, lv, rv, battery, stall, control, flags, compass, sonar, tail,
+        moving=packet.type == PacketType.SIP_MOVING,
+    )  # fmt: skip
+
+
+def _wrap16(value: int) -> int:
+    """A signed 16-bit counter value from any integer (two's-complement wrap)."""
+    return (value + 0x8000) % 0x10000 - 0x8000
+
+
+def sip_from_state(
+    state: RobotState, model: RobotModel, *, sonar_enabled: bool = True, sonars: bool = True
+) -> Sip:
+    """The SIP a robot in ``state`` sends: raw counters from its odometry pose (wrapping 16-bit
+    counters), every sonar reading when ``sonars``, and the optional tail up to ROTVEL."""
+    pose = state.pose
+    flags = (1 if state.motors_enabled else 0) | (0b10 if sonar_enabled else 0)
+    readings: tuple[tuple[int, int], ...] = ()
+    if sonars:
+        readings = tuple(
+            (i, min(0xFFFF, max(0, round_short(r / model.range_conv))))
+            for i, r in enumerate(state.sonar)
+        )
+    battery = min(255, max(0, round_short(state.battery * 10)))
+    left = _wrap16(round_short(state.left_vel / model.vel_conv))
+    right = _wrap16(round_short(state.right_vel / model.vel_conv))
+    return Sip(
+        x=round_short(pose.x / model.dist_conv) & 0xFFFF,
+        y=round_short(pose.y / model.dist_conv) & 0xFFFF,
+        th=_wrap16(round_short(math.radians(pose.th) / model.angle_conv)),
+        left_vel=left,
+        right_vel=right,
+        battery=battery,
+        stall=(1 if state.left_stalled else 0) | (0x100 if state.right_stalled else 0),
+        control=0,
+        flags=flags,
+        compass=0,
+        sonar=readings,
+        tail={
+            **dict.fromkeys(_TAIL_GROUP_NAMES, 0),
+            "battery_x10": battery,
+            "charge_state": 0,
+            "rot_vel": _wrap16(round_short(state.rot_vel * 10)),
+        },
+        moving=left != 0 or right != 0,
+    )
+
+
+class PoseUnwrapper:
+    """ARIA's odometry integration of raw SIP counters into a continuous pose.
+
+    x and y are masked to 15 bits; a raw step beyond +-0x1000 is taken as a wrap of 0x8000. The
+    heading adds the plain signed difference. The first SIP gives the absolute starting pose.
+    """
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self._raw: tuple[int, int, int] | None = None
+        self.x = 0.0
+        self.y = 0.0
+        self.th = 0.0
+
+    def reseed(self) -> None:
+        """Take the next SIP as an absolute pose again (after an odometry reset on the robot)."""
+        self._raw = None
+
+    def update(self, x: int, y: int, th: int) -> tuple[float, float, float]:
+        """Integrate one SIP's counters; returns x mm, y mm, heading degrees (not normalised)."""
+        m = self.model
+        x &= 0x7FFF
+        y &= 0x7FFF
+        if self._raw is None:
+            self.x = x * m.dist_conv
+            self.y = y * m.dist_conv
+            self.th = math.degrees(th * m.angle_conv)
+        else:
+            px, py, pth = self._raw
+            self.x += _unwrap15(x - px) * m.dist_conv
+            self.y += _unwrap15(y - py) * m.dist_conv
+            self.th += math.degrees((th - pth) * m.angle_conv)
+        self._raw = (x, y, th)
+        return self.x, self.y, self.th
+
+
+def _unwrap15(delta: int) -> int:
+    if delta > 0x1000:
+        return delta - 0x8000
+    if delta < -0x1000:
+        return delta + 0x8000
+    return delta
+
+
+# --------------------------------------------------------------------------- SYNC2 and CONFIG
+def encode_strings(*texts: str) -> bytes:
+    """NUL-terminated ASCII strings, concatenated (the SYNC2 reply's data)."""
+    return b"".join(t.encode("ascii", "replace") + b"\0" for t in texts)
+
+
+def decode_strings(data: bytes, count: int) -> tuple[str, ...]:
+    """The first ``count`` NUL-terminated strings of ``data`` (missing ones are empty)."""
+    parts = data.split(b"\0")
+    texts = [p.decode("ascii", "replace") for p in parts[:count]]
+    return tuple(texts + [""] * (count - len(texts)))
+
+
+CONFIG_FIELDS: tuple[tuple[str, str], ...] = (
+    ("robot_class", "z"), ("subclass", "z"), ("serial", "z"), ("obsolete", "B"),
+    ("rot_vel_top", "H"), ("trans_vel_top", "H"), ("rot_acc_top", "H"), ("trans_acc_top", "H"),
+    ("pwm_max", "H"), ("name", "z"), ("sip_cycle", "B"), ("host_baud", "B"), ("aux1_baud", "B"),
+    ("has_gripper", "H"), ("front_sonar", "H"), ("rear_sonar", "B"), ("low_battery", "H"),
+    ("rev_count", "H"), ("watchdog", "H"), ("p2mpacs", "B"), ("stall_val", "H"),
+    ("stall_count", "H"), ("joy_vel", "H"), ("joy_rvel", "H"), ("rot_vel_max", "H"),
+    ("trans_vel_max", "H"), ("rot_acc", "H"), ("rot_decel", "H"), ("rot_kp", "H"),
+    ("rot_kv", "H"), ("rot_ki", "H"), ("trans_acc", "H"), ("trans_decel", "H"),
+    ("trans_kp", "H"), ("trans_kv", "H"), ("trans_ki", "H"), ("front_bumps", "B"),
+    ("rear_bumps", "B"), ("charger", "B"), ("sonar_cycle", "B"), ("autobaud", "B"),
+    ("has_gyro", "B"), ("drift_factor", "h"), ("aux2_baud", "B"), ("aux3_baud", "B"),
+    ("ticks_mm", "H"), ("shutdown_volts", "H"), ("firmware_version", "z"), ("gyro_cw", "H"),
+    ("gyro_ccw", "H"), ("kinematics_delay", "B"), ("lat_vel_top", "H"), ("lat_acc_top", "H"),
+    ("lat_vel_max", "H"), ("lat_accel", "H"), ("lat_decel", "H"), ("charge_threshold", "H"),
+    ("pdb_port", "B"), ("gyro_rate_limit", "H"), ("high_temp_shutdown", "b"),
+    ("power_bits", "H"), ("battery_type", "B"), ("soc_low", "H"), ("soc_shutdown", "H"),
+    ("bootloader", "z"), ("config_flags", "I"), ("gyro_fw", "h"),
+)  # fmt: skip
+"""CONFIGpac (0x20) fields in the order ARIA reads them; ``z`` is a NUL-terminated string."""
+
+
+def encode_config(values: dict[str, int | str]) -> bytes:
+    """A complete CONFIGpac; fields not in ``values`` are 0 or empty.
+
+    Raises:
+        ValueError: a name that is not a CONFIGpac field.
+    """
+    names = {name for name, _ in CONFIG_FIELDS}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown CONFIGpac fields {unknown}")
+    parts = []
+    for name, fmt in CONFIG_FIELDS:
+        value = values.get(name, "" if fmt == "z" else 0)
+        if fmt == "z":
+            parts.append(str(value).encode("ascii", "replace") + b"\0")
+        else:
+            parts.append(struct.pack("<" + fmt, value))
+    return frame(PacketType.CONFIG, b"".join(parts))
+
+
+def decode_config(packet: Packet) -> dict[str, int | str]:
+    """The CONFIGpac's fields; like ARIA, fields past the end of the data are 0 or empty."""
+    data = packet.data
+    pos = 0
+    out: dict[str, int | str] = {}
+    for name, fmt in CONFIG_FIELDS:
+        if fmt == "z":
+            nul = data.find(b"\0", pos)
+            stop = len(data) if nul < 0 else nul
+            out[name] = data[pos:stop].decode("ascii", "replace")
+            pos = stop + 1
+            continue
+        size = struct.calcsize(fmt)
+        out[name] = struct.unpack_from("<" + fmt, data, pos)[0] if pos + size <= len(data) else 0
+        pos += size
+    return out
+
+
+def decode_encoder(packet: Packet) -> tuple[int, int]:
+    """Left and right encoder counts (signed 32-bit) from an ENCODERpac (0x90).
+
+    Raises:
+        ProtocolError: fewer than 8 data bytes.
+    """
+    if len(packet.data) < 8:
+        raise ProtocolError("ENCODERpac needs 8 data bytes", packet.data)
+    left, right = struct.unpack_from("<ii", packet.data)
+    return left, right
+
+
+def encode_encoder(left: int, right: int) -> bytes:
+    """A complete ENCODERpac (0x90) with left and right counts (signed 32-bit)."""
+    return frame(PacketType.ENCODER, struct.pack("<ii", left, right))
