@@ -70,10 +70,15 @@ class BackendClosed(AmigoError, RuntimeError):
 
 
 class LogFormatError(AmigoError, ValueError):
-    """A malformed recording (``amigo-log``); carries the path and the 1-based line number."""
+    """A malformed robot log (an ``amigo-log`` recording, a CARMEN log); carries the path and the
+    1-based line number."""
 
     def __init__(self, path: str, line: int | None, problem: str) -> None:
         where = f"{path}:{line}" if line is not None else path
         super().__init__(f"{where}: {problem}")
         self.path = path
         self.line = line
+
+
+class EndOfLog(AmigoError, EOFError):
+    """A replay was asked for robot time or a cycle past the last record of its log."""

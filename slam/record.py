@@ -1,0 +1,234 @@
+"""``amigo record``: drive with the avoid behaviour and record a run for offline mapping.
+
+The thesis's part 1: the robot wanders at constant speed (80 mm/s), avoiding obstacles in front,
+and every 250 ms (4 sweeps a second) its odometry pose, sonar ranges and, where the backend knows
+it, the true pose go into an ``amigo-log`` recording (``slam.log``). The behaviour acts every robot
+cycle (100 ms); a record takes the first cycle at or after each 250 ms mark, so record times are
+robot-cycle times and a 30-minute run holds 7,200 sweeps.
+
+A lock-step simulator records as fast as the machine allows; a real robot (or a served simulator,
+through the ``aria`` backend) records in real time, and Ctrl-C ends the recording with a complete
+file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from backends.base import Backend
+    from backends.sim.backend import SimBackend
+
+log = logging.getLogger(__name__)
+
+HELP = "record a run (odometry, sonar, true pose every 250 ms) driving with the avoid behaviour"
+
+SWEEP_PERIOD = 0.25
+"""Seconds between two records, as the thesis recorded."""
+
+_TIME_TOLERANCE = 1e-6
+"""Seconds by which a cycle time may fall short of a 250 ms mark and still meet it (the robot
+clock is a sum of 100 ms cycles)."""
+
+
+def sim_backend(
+    world: str = "room1",
+    *,
+    model: str = "amigo-sh",
+    seed: int | None = None,
+    odometry: str = "default",
+) -> SimBackend:
+    """A lock-step simulator for recording: ``world`` with the given odometry noise preset."""
+    from backends.sim.backend import SimBackend
+
+    return SimBackend(model, world, seed=seed, clock="lockstep", odometry=odometry)
+
+
+def record(
+    backend: Backend,
+    out: str | Path,
+    minutes: float | None,
+    velocity: float = 80.0,
+    *,
+    sweep_period: float = SWEEP_PERIOD,
+    progress: bool = False,
+    **header_fields: Any,
+) -> Path:
+    """Drive ``backend`` with the avoid behaviour and record a sweep every ``sweep_period``.
+
+    The backend is reset first (odometry at zero) and stopped at the end, but not closed.
+
+    Args:
+        backend: any backend; a lock-step one records as fast as it can step.
+        out: the recording to write (replaced if it exists).
+        minutes: robot minutes to record; None records until interrupted (real-time only).
+        velocity: cruise speed of the avoid behaviour (mm/s).
+        sweep_period: seconds between two records.
+        progress: show a progress bar (tqdm) on stderr.
+        **header_fields: header keys to set (``world``, ``seed``, ``odometry_noise``,
+            ``source``, ...); ``start_pose`` defaults to the true pose at the start.
+
+    Returns:
+        The path of the recording.
+
+    Raises:
+        ValueError: a bad duration, speed or period.
+    """
+    from tqdm import tqdm
+
+    from agents.behaviours import Avoid
+    from amigo_env.errors import AmigoError
+    from backends.commands import enable, rot_vel, stop, vel
+    from slam.log import LogWriter, make_header
+
+    if minutes is None:
+        if backend.lockstep:
+            raise ValueError("a lock-step simulator needs a number of minutes to record")
+    elif not (math.isfinite(minutes) and minutes > 0):
+        raise ValueError(f"minutes must be a positive number, got {minutes}")
+    if not (math.isfinite(sweep_period) and sweep_period > 0):
+        raise ValueError(f"sweep_period must be a positive number of seconds, got {sweep_period}")
+    avoid = Avoid(backend.model, velocity=velocity)
+    out = Path(out)
+    state = backend.reset()
+    backend.command(enable(True))
+    fields = {"start_pose": state.true_pose, "source": f"amigo record, avoid at {velocity:g} mm/s"}
+    header = make_header(backend.model, sweep_period=sweep_period, **(fields | header_fields))
+    start = state.time
+    duration = math.inf if minutes is None else 60.0 * minutes
+    total = None if minutes is None else round(duration / sweep_period)
+    next_mark = sweep_period
+    try:
+        with (
+            LogWriter(out, header) as writer,
+            tqdm(total=total, unit="sweep", disable=not progress, smoothing=0.1) as bar,
+        ):
+            elapsed = 0.0
+            while elapsed < duration - _TIME_TOLERANCE:
+                speed, turn = avoid(state.sonar)
+                backend.command(vel(speed))
+                backend.command(rot_vel(turn))
+                state = backend.next_cycle()
+                elapsed = state.time - start
+                if elapsed >= next_mark - _TIME_TOLERANCE:
+                    # Microseconds: the robot clock is a float sum of 100 ms cycles.
+                    writer.write(round(elapsed, 6), state.pose, state.sonar, state.true_pose)
+                    bar.update()
+                    while next_mark <= elapsed + _TIME_TOLERANCE:
+                        next_mark += sweep_period
+    finally:
+        if not backend.closed:
+            try:
+                backend.command(stop())
+            except AmigoError as err:  # a lost link: the robot's watchdog stops it
+                log.warning("could not stop the robot after recording: %s", err)
+    log.info("recorded %d sweeps over %.1f s into %s", writer.count, elapsed, out)
+    return out
+
+
+def record_sim(
+    out: str | Path,
+    *,
+    world: str = "room1",
+    minutes: float = 30.0,
+    seed: int | None = None,
+    velocity: float = 80.0,
+    odometry: str = "default",
+    model: str = "amigo-sh",
+    progress: bool = False,
+) -> Path:
+    """Record ``minutes`` of simulated time in ``world`` (lock-step, as fast as possible).
+
+    Args:
+        out: the recording to write.
+        world: a built-in world name or a map file.
+        minutes: simulated minutes to record (4 sweeps a second).
+        seed: seeds the sonar and odometry noise; the same seed gives the same recording.
+        velocity: cruise speed of the avoid behaviour (mm/s).
+        odometry: odometry noise preset (``none``, ``default``, ``high``).
+        model: robot model name.
+        progress: show a progress bar.
+    """
+    backend = sim_backend(world, model=model, seed=seed, odometry=odometry)
+    with backend:
+        return record(
+            backend,
+            out,
+            minutes,
+            velocity,
+            progress=progress,
+            world=backend.sim.world.name,
+            seed=seed,
+            odometry_noise=odometry,
+            source=f"amigo record: simulated {world}, avoid at {velocity:g} mm/s",
+        )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--world", help="simulated world to record in (default: room1)")
+    where.add_argument(
+        "--robot",
+        metavar="URL",
+        help="record a real robot (or a served simulator) instead: tcp://host:8101, /dev/ttyUSB0",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="the recording to write (.jsonl)")
+    parser.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        help="minutes to record (default: 30 in a simulator; until Ctrl-C on a robot)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed of the simulator's noise")
+    parser.add_argument(
+        "--velocity", type=float, default=80.0, help="cruise speed in mm/s (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--odometry-noise",
+        default="default",
+        help="simulated odometry error: none, default or high (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--model", default=None, help="robot model (default: amigo-sh, or the robot's own)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from slam.log import read_log
+
+    try:
+        if args.robot is not None:
+            from backends import make_backend
+
+            options = {} if args.model is None else {"model": args.model}
+            with make_backend("aria", port=args.robot, **options) as backend:
+                print(f"recording {args.robot}; Ctrl-C ends the recording")
+                record(
+                    backend,
+                    args.out,
+                    args.minutes,
+                    args.velocity,
+                    progress=True,
+                    source=f"amigo record: robot at {args.robot}, avoid at {args.velocity:g} mm/s",
+                )
+        else:
+            record_sim(
+                args.out,
+                world=args.world or "room1",
+                minutes=30.0 if args.minutes is None else args.minutes,
+                seed=args.seed,
+                velocity=args.velocity,
+                odometry=args.odometry_noise,
+                model=args.model or "amigo-sh",
+                progress=True,
+            )
+    except KeyboardInterrupt:
+        print("recording stopped by Ctrl-C")
+    recording = read_log(args.out)
+    span = recording.times[-1] if len(recording) else 0.0
+    print(f"wrote {args.out}: {len(recording)} sweeps over {span:.1f} s")
+    return 0
