@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from agents.behaviours import Avoid
-from amigo_env.errors import BackendClosed
+from amigo_env.errors import BackendClosed, ConnectionFailed
 from amigo_env.state import Pose, RobotState
-from backends import BACKENDS, Backend, make_backend
 from backends import commands as cmd
+from backends.base import Backend
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,8 @@ Behaviour = Callable[[RobotState], "cmd.Command | tuple[cmd.Command, ...] | None
 
 def _connect(target: str | Backend, options: dict[str, Any]) -> Backend:
     """A backend for ``target``: a registered name, an existing backend, or a robot address."""
+    from backends import BACKENDS, make_backend  # the registry imports amigo_env: import late
+
     if isinstance(target, Backend):
         if options:
             raise ValueError(f"options {sorted(options)} cannot apply to an existing backend")
@@ -46,7 +48,14 @@ def _connect(target: str | Backend, options: dict[str, Any]) -> Backend:
         return make_backend(target, **options)
     # Anything else is where a robot listens: tcp://host:port, a pyserial URL, a device path,
     # or a bare host name / IP address as the thesis's robot('192.168.1.11').
-    return make_backend("aria", port=target, **options)
+    try:
+        return make_backend("aria", port=target, **options)
+    except ConnectionFailed as err:
+        if target.isidentifier():  # a plain word: more likely a mistyped backend name
+            raise ConnectionFailed(
+                f"{err}; {target!r} is not a backend name either (backends: {sorted(BACKENDS)})"
+            ) from err
+        raise
 
 
 class Robot:
@@ -75,6 +84,10 @@ class Robot:
         self._behaviour_thread: threading.Thread | None = None
         self._behaviour_stop = threading.Event()
         self._pending_sleep = 0.0
+        # Cycle in which the last MOVE / HEAD was sent: a state from that cycle or earlier
+        # predates the command, so it cannot say the motion is done.
+        self._move_cycle = -1
+        self._heading_cycle = -1
         self._abs_max_trans_vel = self.model.top_vel
         self._abs_max_rot_vel = self.model.top_rot_vel
         self._trans_vel_max = self.model.vel_max
@@ -153,12 +166,14 @@ class Robot:
         return self.snapshot().right_stalled
 
     def is_move_done(self) -> bool:
-        """No ``move`` in progress."""
-        return self.snapshot().move_done
+        """No ``move`` in progress (False from the moment ``move`` is called)."""
+        state = self.snapshot()
+        return state.move_done and state.cycle > self._move_cycle
 
     def is_heading_done(self) -> bool:
-        """No ``set_heading``/``set_delta_heading`` in progress."""
-        return self.snapshot().heading_done
+        """No ``set_heading``/``set_delta_heading`` in progress (False from the call on)."""
+        state = self.snapshot()
+        return state.heading_done and state.cycle > self._heading_cycle
 
     def get_vel(self) -> float:
         """Translational speed (mm/s)."""
@@ -206,14 +221,17 @@ class Robot:
     def move(self, distance: float) -> None:
         """Drive ``distance`` mm straight (negative: backwards); see ``is_move_done``."""
         self._direct(cmd.move(distance))
+        self._move_cycle = self._backend.read().cycle
 
     def set_heading(self, heading: float) -> None:
         """Turn to the absolute heading (deg) of the odometry frame; see ``is_heading_done``."""
         self._direct(cmd.head(heading))
+        self._heading_cycle = self._backend.read().cycle
 
     def set_delta_heading(self, delta: float) -> None:
         """Turn by ``delta`` degrees from the current heading (+ counter-clockwise)."""
         self._direct(cmd.delta_head(delta))
+        self._heading_cycle = self._backend.read().cycle
 
     def enable_motors(self) -> None:
         self._backend.command(cmd.enable(True))

@@ -10,6 +10,7 @@ import abc
 import dataclasses
 import logging
 import math
+import weakref
 from types import TracebackType
 from typing import Any, ClassVar
 
@@ -19,6 +20,15 @@ from amigo_env.state import Pose, RobotState
 from backends.commands import Command, Op
 
 log = logging.getLogger(__name__)
+
+_live_backends: weakref.WeakSet[Backend] = weakref.WeakSet()
+"""Every backend created in this process that is still referenced (for leak checks)."""
+
+
+def open_backends() -> list[Backend]:
+    """Backends that exist and have not been closed."""
+    return [backend for backend in list(_live_backends) if not backend.closed]
+
 
 PROTOCOL_LIMIT = 32767.0
 """Largest magnitude an ARCOS integer argument can carry."""
@@ -44,6 +54,7 @@ class Backend(abc.ABC):
         self._closed = False
         # Re-base: user pose = origin ∘ raw pose relative to raw_at_origin.
         self._rebase: tuple[Pose, Pose] | None = None
+        _live_backends.add(self)
 
     # ----------------------------------------------------------------- public API
     @property

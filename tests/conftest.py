@@ -10,6 +10,8 @@ from collections.abc import Iterator
 import psutil
 import pytest
 
+from backends.base import open_backends
+
 
 def _open_sockets() -> set[tuple[object, ...]]:
     return {
@@ -20,20 +22,25 @@ def _open_sockets() -> set[tuple[object, ...]]:
 
 
 @pytest.fixture(autouse=True)
-def no_leaked_threads_or_sockets() -> Iterator[None]:
-    """Fail a test that leaves a thread running or an inet socket open."""
+def no_leaked_resources() -> Iterator[None]:
+    """Fail a test that leaves a backend open, a thread running or an inet socket open."""
     threads_before = set(threading.enumerate())
     sockets_before = _open_sockets()
+    backends_before = set(map(id, open_backends()))
     yield
+    leaked_backends = [b for b in open_backends() if id(b) not in backends_before]
+    for backend in leaked_backends:
+        backend.close()  # close it so the leak does not spill into later tests
+    assert not leaked_backends, f"test left backends open: {[b.name for b in leaked_backends]}"
     deadline = time.monotonic() + 2.0
     while True:
-        gc.collect()
         leaked_threads = [
             t for t in threading.enumerate() if t not in threads_before and t.is_alive()
         ]
         leaked_sockets = _open_sockets() - sockets_before
         if not (leaked_threads or leaked_sockets) or time.monotonic() > deadline:
             break
+        gc.collect()  # only when something is left: a collection costs up to 0.2 s
         time.sleep(0.02)
     assert not leaked_threads, f"test left threads running: {[t.name for t in leaked_threads]}"
     assert not leaked_sockets, f"test left sockets open: {sorted(map(str, leaked_sockets))}"

@@ -1,0 +1,192 @@
+"""``amigo demo``: the thesis's two sample behaviours driving a simulated AmigoBot, headless.
+
+First the Braitenberg vehicle of Appendix A (Example 1) drives until a wheel stalls or its time
+is up, then the built-in avoid behaviour (Example 3) takes over. The run writes a PNG of the world
+with the true path and the path the robot believes by odometry, and prints a short summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "drive a simulated AmigoBot with the thesis's Braitenberg and avoid programs; plot the paths"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--world", default="room1", help="built-in world or map file (room1)")
+    parser.add_argument("--model", default="amigo-sh", help="robot model (amigo-sh)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the run (0)")
+    parser.add_argument(
+        "--braitenberg-minutes",
+        type=float,
+        default=1.0,
+        help="simulated minutes of the Braitenberg vehicle, ended early by a stall (1)",
+    )
+    parser.add_argument(
+        "--avoid-minutes", type=float, default=3.0, help="simulated minutes of avoid (3)"
+    )
+    parser.add_argument(
+        "--velocity", type=float, default=150.0, help="avoid behaviour speed, mm/s (150)"
+    )
+    parser.add_argument(
+        "--odometry-noise", default="default", help="odometry error preset: none, default, high"
+    )
+    parser.add_argument("--out", type=Path, default=Path("out/demo.png"), help="PNG to write")
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What one demo run measured (mm, s)."""
+
+    true_path: list[tuple[float, float]]
+    odometry_path: list[tuple[float, float]]
+    braitenberg_seconds: float
+    braitenberg_stalled: bool
+    avoid_seconds: float
+    distance_mm: float
+    stall_cycles: int
+    final_position_error_mm: float
+    final_heading_error_deg: float
+
+
+def run_demo(
+    world: str = "room1",
+    model: str = "amigo-sh",
+    seed: int = 0,
+    braitenberg_minutes: float = 1.0,
+    avoid_minutes: float = 3.0,
+    velocity: float = 150.0,
+    odometry_noise: str = "default",
+) -> tuple[DemoResult, object]:
+    """Run both behaviours in lock-step and return what was measured, with the world used."""
+    from agents.behaviours import braitenberg
+    from amigo_env.robot import Robot
+    from amigo_env.state import normalize_deg
+
+    with Robot("sim", world=world, model=model, seed=seed, odometry=odometry_noise) as robot:
+        sim_world = robot.backend.sim.world  # type: ignore[attr-defined]
+        start = robot.get_true_pose()
+        assert start is not None  # the simulator always knows the truth
+        true_path: list[tuple[float, float]] = []
+        odometry_path: list[tuple[float, float]] = []
+        stall_cycles = 0
+
+        def record() -> None:
+            nonlocal stall_cycles
+            state = robot.snapshot()
+            assert state.true_pose is not None
+            true_path.append((state.true_pose.x, state.true_pose.y))
+            believed = start.compose(state.pose)  # odometry frame -> world frame
+            odometry_path.append((believed.x, believed.y))
+            stall_cycles += state.stalled
+
+        # Example 1 of the thesis: until a wheel stalls (here also bounded in time).
+        record()
+        t0 = robot.get_time()
+        stalled = False
+        while robot.get_time() - t0 < braitenberg_minutes * 60.0:
+            left, right = braitenberg(robot.read_sonar())
+            robot.set_vel2(left, right)
+            robot.sleep(100)
+            record()
+            if robot.is_left_motor_stalled() or robot.is_right_motor_stalled():
+                stalled = True
+                break
+        braitenberg_seconds = robot.get_time() - t0
+
+        # Back off a stall before the avoid behaviour takes over.
+        if stalled:
+            robot.move(-200)
+            for _ in range(40):
+                robot.sleep(100)
+                record()
+                if robot.is_move_done():
+                    break
+
+        # Example 3: avoid obstacles and trace the path.
+        t1 = robot.get_time()
+        robot.avoid(velocity)
+        while robot.get_time() - t1 < avoid_minutes * 60.0:
+            robot.sleep(100)
+            record()
+        avoid_seconds = robot.get_time() - t1
+        robot.stop()
+
+        final = robot.snapshot()
+        assert final.true_pose is not None
+        believed = start.compose(final.pose)
+        distance = sum(math.dist(a, b) for a, b in itertools.pairwise(true_path))
+        result = DemoResult(
+            true_path=true_path,
+            odometry_path=odometry_path,
+            braitenberg_seconds=braitenberg_seconds,
+            braitenberg_stalled=stalled,
+            avoid_seconds=avoid_seconds,
+            distance_mm=distance,
+            stall_cycles=stall_cycles,
+            final_position_error_mm=believed.distance_to(final.true_pose),
+            final_heading_error_deg=abs(normalize_deg(believed.th - final.true_pose.th)),
+        )
+    return result, sim_world
+
+
+def plot_paths(result: DemoResult, world: object, out: Path) -> Path:
+    """Write the world, the true path and the odometry path to ``out`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.collections import LineCollection
+
+    segments = np.asarray(world.geometry.segments)  # type: ignore[attr-defined]
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    ax.add_collection(
+        LineCollection(segments.reshape(-1, 2, 2) / 1000.0, colors="black", linewidths=1.5)
+    )
+    true_xy = np.asarray(result.true_path) / 1000.0
+    odo_xy = np.asarray(result.odometry_path) / 1000.0
+    ax.plot(true_xy[:, 0], true_xy[:, 1], color="tab:green", lw=1.2, label="true path")
+    ax.plot(odo_xy[:, 0], odo_xy[:, 1], color="tab:red", lw=1.0, ls="--", label="odometry")
+    ax.plot(*true_xy[0], "o", color="tab:blue", label="start")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(
+        f"{world.name}: {result.distance_mm / 1000:.1f} m driven, "  # type: ignore[attr-defined]
+        f"odometry off by {result.final_position_error_mm:.0f} mm"
+    )
+    ax.legend(loc="upper right", fontsize=8)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    result, world = run_demo(
+        world=args.world,
+        model=args.model,
+        seed=args.seed,
+        braitenberg_minutes=args.braitenberg_minutes,
+        avoid_minutes=args.avoid_minutes,
+        velocity=args.velocity,
+        odometry_noise=args.odometry_noise,
+    )
+    path = plot_paths(result, world, args.out)
+    ended = "a wheel stalled" if result.braitenberg_stalled else "time was up"
+    print(f"Braitenberg vehicle: {result.braitenberg_seconds:.1f} s simulated, until {ended}")
+    print(f"avoid behaviour:     {result.avoid_seconds:.1f} s simulated")
+    print(f"distance driven:     {result.distance_mm / 1000:.2f} m")
+    print(f"stalled cycles:      {result.stall_cycles}")
+    print(
+        f"final odometry error: {result.final_position_error_mm:.0f} mm, "
+        f"{result.final_heading_error_deg:.1f} deg"
+    )
+    print(f"wrote {path}")
+    return 0
