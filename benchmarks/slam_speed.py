@@ -1,0 +1,112 @@
+"""SLAM speed: a 30-minute recording mapped with continuous localization, one registration, and the
+``SlamObservation`` wrapper's cost per env step.
+
+- Mapping: a simulated 30-minute run in ``room1`` (7,200 sweeps, default noise) mapped with the
+  default localization parameters; target under 10 s on one core (180x faster than real time).
+- Registration: one short-term map (the default maturity) scored against the long-term map of
+  the run's first 20 minutes at the thesis's 63 poses (+-1 cell, +-3 deg), all poses at once.
+- Wrapper: ``Wander-v0``'s ``env.step`` with and without ``SlamObservation`` (64-cell patch), the
+  same seeded random actions; the difference per step is the wrapper's cost.
+
+Prints medians of several runs.
+
+    .venv/bin/python benchmarks/slam_speed.py [--minutes M] [--runs R] [--steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from amigo_env.envs.core import AmigoEnv
+from slam.grid import OccupancyGrid
+from slam.localization import LocalizationConfig, candidate_poses, register
+from slam.log import Log, read_log
+from slam.mapping import map_log
+from slam.record import record_sim
+from slam.sensor_model import SonarModel
+from slam.wrapper import SlamObservation
+
+TARGET_SECONDS = 10.0
+
+
+def mapping_seconds(log: Log, runs: int) -> float:
+    """Median wall time of mapping the whole log with localization (s)."""
+    return statistics.median(map_log(log, score_map=False).seconds for _ in range(runs))
+
+
+def registration_seconds(log: Log, repeats: int) -> tuple[float, int]:
+    """Median time of one 63-pose registration (s) and the short-term map's cell count."""
+    sensor = SonarModel(log.sonar_poses)
+    split = len(log) * 2 // 3
+    long_term = OccupancyGrid()
+    long_term.fuse(*sensor.evidence(log.true_poses[:split], log.sonar[:split]))
+    readings = np.cumsum(sensor.in_range(log.sonar[split:]).sum(axis=1))
+    end = split + int(np.searchsorted(readings, LocalizationConfig().maturity)) + 1
+    short_term = OccupancyGrid()
+    short_term.fuse(*sensor.evidence(log.true_poses[split:end], log.sonar[split:end]))
+    candidates = candidate_poses(1, 3.0, 1.0)
+    anchor = log.true_poses[split, :2]
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        register(short_term, long_term, anchor, candidates, min_overlap=40)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), short_term.known_count()
+
+
+def step_seconds(wrapped: bool, steps: int, seed: int) -> float:
+    """Mean seconds per ``env.step`` of Wander in room1, with or without the SLAM wrapper."""
+    env = AmigoEnv("wander", world="room1", seed=seed)
+    if wrapped:
+        env = SlamObservation(env, patch_cells=64)
+    try:
+        actions = np.random.default_rng(seed).uniform(-0.2, 0.6, size=(steps, 2))
+        env.reset(seed=seed)
+        env.step(actions[0])  # warm up (numba caches) outside the timing
+        env.reset(seed=seed)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        return (time.perf_counter() - start) / steps
+    finally:
+        env.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=30.0, help="length of the recording")
+    parser.add_argument("--runs", type=int, default=3, help="repetitions (medians are printed)")
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per wrapper run")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "room1.jsonl"
+        record_sim(path, world="room1", minutes=args.minutes, seed=1)
+        log = read_log(path)
+    real_time = len(log) * log.sweep_period
+    seconds = mapping_seconds(log, args.runs)
+    print(
+        f"mapping with localization: {len(log)} sweeps ({real_time / 60:.0f} min) in "
+        f"{seconds:.2f} s = {real_time / seconds:.0f}x real time "
+        f"(target < {TARGET_SECONDS:.0f} s: {'met' if seconds < TARGET_SECONDS else 'MISSED'})"
+    )
+    reg, cells = registration_seconds(log, repeats=50)
+    print(f"one registration, 63 poses, {cells} short-term cells: {reg * 1e3:.2f} ms")
+    plain = statistics.median(step_seconds(False, args.steps, seed) for seed in range(args.runs))
+    slam = statistics.median(step_seconds(True, args.steps, seed) for seed in range(args.runs))
+    print(
+        f"env.step: {plain * 1e6:.0f} us plain, {slam * 1e6:.0f} us with SlamObservation: "
+        f"+{(slam - plain) * 1e6:.0f} us per step ({slam / plain:.2f}x)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,489 @@
+"""The thesis's SLAM experiments (chapter 5) in the simulator; writes docs/experiments.md.
+
+Records 30-minute runs in ``room1`` (narrow passages) and ``room2`` (a large open centre) with the
+recorder (avoid behaviour at 80 mm/s, a sweep every 250 ms, default odometry noise), imports the
+Intel Research Lab log (pseudo-sonar from its laser, simulated odometry), and maps each one:
+
+- with odometry alone (figure 5.4's left half);
+- with the thesis's continuous localization (Appendix C's Matlab parameters: 45 in-range readings
+  per short-term map, +-1 cell x +-3 deg, summed difference, an empty overlap as good as any,
+  ``beta = 7`` deg);
+- with this project's defaults (180 readings, label score, overlap guard, search growing with the
+  distance travelled, ``beta = 15`` deg), and with each change undone on its own;
+- over the search spaces +-0, +-1, +-2 cells x +-0, +-3, +-6 deg (figure 5.6), otherwise defaults,
+  fixed search.
+
+Then writes ``docs/experiments.md`` (tables of ATE, final error, heading error, map score, seconds)
+and its figures under ``docs/figures/``.
+
+    .venv/bin/python benchmarks/thesis_experiments.py [--minutes M] [--no-intel]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from slam.carmen import import_carmen
+from slam.localization import LocalizationConfig
+from slam.log import Log, read_log
+from slam.mapping import MappingResult, map_log
+from slam.record import record_sim
+from slam.sensor_model import SonarModel
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+FIGURES = DOCS / "figures"
+INTEL = ROOT.parent / "shared" / "data" / "intel-corrected.log.gz"
+
+THESIS = LocalizationConfig(maturity=45, score="sum", min_overlap=0, grow_every_mm=None)
+"""Appendix C's continuous localization (with ``beta = 7`` in the sensor model)."""
+OURS = LocalizationConfig()
+ODOMETRY = LocalizationConfig(enabled=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    name: str
+    config: LocalizationConfig
+    half_angle_deg: float = 15.0
+
+
+VARIANTS = [
+    Variant("odometry only", ODOMETRY),
+    Variant("thesis (Appendix C)", THESIS, 7.0),
+    Variant("ours (defaults)", OURS),
+    Variant("ours, thesis score (sum)", dataclasses.replace(OURS, score="sum")),
+    Variant("ours, mean belief difference", dataclasses.replace(OURS, score="mean")),
+    Variant("ours, no overlap guard", dataclasses.replace(OURS, min_overlap=0)),
+    Variant("ours, fixed search", dataclasses.replace(OURS, grow_every_mm=None)),
+    Variant("ours, maturity 45", dataclasses.replace(OURS, maturity=45)),
+    Variant("ours, beta 7 deg", OURS, 7.0),
+]
+SEED_VARIANTS = (
+    "odometry only",
+    "thesis (Appendix C)",
+    "ours (defaults)",
+    "ours, mean belief difference",
+)
+"""Mapped again on recordings with further seeds, to show how much one run's figures vary."""
+EXTRA_SEEDS = (11, 12)
+SEARCH_CELLS = (0, 1, 2)
+SEARCH_DEG = (0.0, 3.0, 6.0)
+
+
+def run(log: Log, variant: Variant) -> MappingResult:
+    sensor = SonarModel(log.sonar_poses, half_angle_deg=variant.half_angle_deg)
+    return map_log(log, config=variant.config, sensor=sensor)
+
+
+def perfect_odometry(log: Log) -> Log:
+    """The recording with its odometry replaced by the truth seen from the start pose."""
+    x0, y0, th0 = log.header["start_pose"]
+    c, s = np.cos(np.radians(-th0)), np.sin(np.radians(-th0))
+    dx, dy = log.true_poses[:, 0] - x0, log.true_poses[:, 1] - y0
+    poses = np.stack([c * dx - s * dy, s * dx + c * dy, log.true_poses[:, 2] - th0], axis=1)
+    poses[:, 2] = (poses[:, 2] + 180.0) % 360.0 - 180.0
+    return dataclasses.replace(log, poses=poses)
+
+
+def search_variant(cells: int, degrees: float) -> Variant:
+    config = dataclasses.replace(OURS, search_cells=cells, search_deg=degrees, grow_every_mm=None)
+    return Variant(f"+-{cells} cells x +-{degrees:g} deg", config)
+
+
+def _row(name: str, m: dict) -> str:
+    score = f"{m['map_score']:.3f}" if "map_score" in m else "-"
+    # No ratio against perfect odometry (its ATE is zero up to rounding).
+    exact = m.get("odometry_ate_rmse_mm", 0.0) < 1.0
+    ratio = f"{m['ate_ratio']:.2f}" if "ate_ratio" in m and not exact else "-"
+    return (
+        f"| {name} | {m['ate_rmse_mm']:.0f} | {ratio} | {m['final_error_mm']:.0f} | "
+        f"{m['heading_rmse_deg']:.1f} | {score} | {m['accepted_registrations']}/"
+        f"{m['registrations']} | {m['seconds']:.1f} |"
+    )
+
+
+HEADER = (
+    "| mapping | ATE (mm) | ATE / odometry | final error (mm) | heading RMSE (deg) | map score | "
+    "registrations accepted | seconds |\n|---|---|---|---|---|---|---|---|"
+)
+
+
+def _map_axes(ax: plt.Axes, result: MappingResult, title: str) -> None:
+    xmin, ymin, xmax, ymax = result.grid.extent_mm
+    ax.imshow(
+        result.grid.to_image(),
+        cmap="gray",
+        vmin=0,
+        vmax=255,
+        extent=(xmin / 1000, xmax / 1000, ymin / 1000, ymax / 1000),
+    )
+    if result.true_poses is not None:
+        ax.plot(*(result.true_poses[:, :2].T / 1000), lw=0.4, color="tab:green", alpha=0.6)
+    ax.plot(*(result.poses[:, :2].T / 1000), lw=0.4, color="tab:red", alpha=0.6)
+    x0, y0, x1, y1 = _content_box(result)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_title(title, fontsize=9)
+    ax.tick_params(labelsize=7)
+
+
+def _content_box(result: MappingResult) -> tuple[float, float, float, float]:
+    rows, cols = np.nonzero(result.grid.known())
+    c = result.grid.cell_mm / 1000
+    x0, y0 = result.grid.ix0 * c, result.grid.iy0 * c
+    pad = 0.2
+    return (
+        x0 + cols.min() * c - pad,
+        y0 + rows.min() * c - pad,
+        x0 + (cols.max() + 1) * c + pad,
+        y0 + (rows.max() + 1) * c + pad,
+    )
+
+
+def figure_maps(results: dict[str, dict[str, MappingResult]], path: Path) -> None:
+    """Figure 5.4: maps without and with continuous localization."""
+    names = ["odometry only", "thesis (Appendix C)", "ours (defaults)"]
+    rooms = [r for r in ("room1", "room2") if r in results]
+    fig, axes = plt.subplots(len(rooms), 3, figsize=(10, 3.6 * len(rooms)), squeeze=False)
+    for i, room in enumerate(rooms):
+        for j, name in enumerate(names):
+            m = results[room][name].metrics
+            _map_axes(
+                axes[i, j],
+                results[room][name],
+                f"{room}: {name}\nATE {m['ate_rmse_mm']:.0f} mm, map score {m['map_score']:.2f}",
+            )
+    fig.suptitle("Maps without and with continuous localization (red: estimate, green: truth)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_search(results: dict[tuple[int, float], MappingResult], room: str, path: Path) -> None:
+    """Figure 5.6: the effect of the search space."""
+    keys = [(0, 0.0), (1, 3.0), (2, 6.0)]
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.8))
+    for ax, key in zip(axes, keys, strict=True):
+        m = results[key].metrics
+        _map_axes(
+            ax,
+            results[key],
+            f"{room}: +-{key[0]} cells x +-{key[1]:g} deg\nATE {m['ate_rmse_mm']:.0f} mm, "
+            f"map score {m['map_score']:.2f}",
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_errors(results: dict[str, dict[str, MappingResult]], path: Path) -> None:
+    """Localization error over time."""
+    names = ["odometry only", "thesis (Appendix C)", "ours (defaults)"]
+    fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 3.4), squeeze=False)
+    for ax, (room, runs) in zip(axes[0], results.items(), strict=True):
+        for name in names:
+            r = runs[name]
+            ax.plot(r.times / 60, r.position_errors(), lw=0.8, label=name)
+        ax.set_title(room, fontsize=9)
+        ax.set_xlabel("time (min)")
+        ax.set_ylabel("position error (mm)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_open_area(log: Log, runs: dict[str, MappingResult], path: Path) -> None:
+    """Section 5.7: in room2's open centre the sonars see nothing; what the overlap guard does."""
+    sensor = SonarModel(log.sonar_poses)
+    in_range = sensor.in_range(log.sonar).sum(axis=1)
+    window = 20  # sweeps (5 s)
+    smooth = np.convolve(in_range, np.ones(window) / window, mode="same")
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 5.2), sharex=True)
+    top.plot(log.times / 60, smooth, lw=0.8, color="tab:gray")
+    top.set_ylabel("in-range readings\nper sweep (5 s mean)")
+    top.set_title("room2: open areas starve the short-term maps", fontsize=9)
+    for name in ("thesis (Appendix C)", "ours, no overlap guard", "ours (defaults)"):
+        r = runs[name]
+        bottom.plot(r.times / 60, r.position_errors(), lw=0.8, label=name)
+    refused = [
+        reg for reg in runs["ours (defaults)"].registrations if not reg.accepted and reg.readings
+    ]
+    if refused:
+        # Mark where the guard refused to correct, at the anchor's time.
+        anchors = np.array([reg.anchor for reg in refused])
+        poses = runs["ours (defaults)"].poses[:, :2]
+        at = [int(np.argmin(np.hypot(*(poses - a).T))) for a in anchors]
+        bottom.plot(
+            log.times[at] / 60,
+            np.zeros(len(at)),
+            "|",
+            color="black",
+            ms=8,
+            label="correction refused (too little overlap)",
+        )
+    bottom.set_xlabel("time (min)")
+    bottom.set_ylabel("position error (mm)")
+    bottom.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _timed(what: str, fn: Callable[[], object]) -> object:
+    start = time.perf_counter()
+    out = fn()
+    print(f"{what}: {time.perf_counter() - start:.1f} s", flush=True)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=30.0, help="length of each recording")
+    parser.add_argument("--no-intel", action="store_true", help="skip the Intel log")
+    parser.add_argument("--out", type=Path, default=DOCS / "experiments.md")
+    args = parser.parse_args()
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+
+    logs: dict[str, Log] = {}
+    seeded: dict[str, list[Log]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for first_seed, room in enumerate(("room1", "room2"), start=1):
+            seeded[room] = []
+            for seed in (first_seed, *EXTRA_SEEDS):
+                path = Path(tmp) / f"{room}-{seed}.jsonl"
+                _timed(
+                    f"record {room} seed {seed}",
+                    lambda p=path, r=room, s=seed: record_sim(
+                        p, world=r, minutes=args.minutes, seed=s
+                    ),
+                )
+                seeded[room].append(read_log(path))
+            logs[room] = seeded[room][0]
+        if not args.no_intel and INTEL.exists():
+            path = Path(tmp) / "intel.jsonl"
+            _timed("import intel", lambda: import_carmen(INTEL, path, seed=1))
+            logs["intel"] = read_log(path)
+
+    results: dict[str, dict[str, MappingResult]] = {}
+    for name, log in logs.items():
+        results[name] = {}
+        for variant in VARIANTS:
+            results[name][variant.name] = _timed(
+                f"{name}: {variant.name}", lambda lg=log, v=variant: run(lg, v)
+            )
+    for room in ("room1", "room2"):
+        truth_as_odometry = perfect_odometry(logs[room])
+        results[room]["ours, perfect odometry"] = _timed(
+            f"{room}: perfect odometry", lambda lg=truth_as_odometry: run(lg, VARIANTS[2])
+        )
+    by_name = {v.name: v for v in VARIANTS}
+    ratios: dict[str, dict[str, list[float]]] = {}
+    for room, room_logs in seeded.items():
+        ratios[room] = {}
+        for name in SEED_VARIANTS:
+            ratios[room][name] = [results[room][name].metrics["ate_ratio"]] + [
+                _timed(f"{room} seed: {name}", lambda lg=lg, v=by_name[name]: run(lg, v)).metrics[
+                    "ate_ratio"
+                ]
+                for lg in room_logs[1:]
+            ]
+    search: dict[str, dict[tuple[int, float], MappingResult]] = {}
+    for room in ("room1", "room2"):
+        search[room] = {}
+        for cells in SEARCH_CELLS:
+            for degrees in SEARCH_DEG:
+                variant = search_variant(cells, degrees)
+                search[room][(cells, degrees)] = _timed(
+                    f"{room}: {variant.name}", lambda lg=logs[room], v=variant: run(lg, v)
+                )
+
+    rooms = {k: v for k, v in results.items() if k != "intel"}
+    figure_maps(rooms, FIGURES / "maps_localization.png")
+    figure_search(search["room1"], "room1", FIGURES / "search_space_room1.png")
+    figure_search(search["room2"], "room2", FIGURES / "search_space_room2.png")
+    figure_errors(results, FIGURES / "error_over_time.png")
+    figure_open_area(logs["room2"], results["room2"], FIGURES / "open_area.png")
+    write_report(args, logs, results, search, ratios, time.perf_counter() - started)
+    print(f"wrote {args.out} and {FIGURES}/ in {time.perf_counter() - started:.0f} s")
+
+
+def write_report(args, logs, results, search, ratios, seconds) -> None:
+    lines = [
+        "# The thesis's SLAM experiments, reproduced",
+        "",
+        "Generated by `benchmarks/thesis_experiments.py` (do not edit by hand); run it again to "
+        f"refresh. This run took {seconds / 60:.1f} minutes on a shared 2-core machine; the "
+        "seconds below are single-core mapping times.",
+        "",
+        "## Setup",
+        "",
+        f"- `room1` and `room2`: {args.minutes:g}-minute simulated recordings "
+        "(`slam.record.record_sim`: the avoid behaviour at 80 mm/s, a sweep every 250 ms, the "
+        "`default` odometry noise, seeds 1 and 2), "
+        + ", ".join(f"{k} {len(v)} sweeps" for k, v in logs.items() if k != "intel")
+        + ".",
+    ]
+    if "intel" in logs:
+        lines.append(
+            f"- `intel`: the Intel Research Lab log ({len(logs['intel'])} scans, "
+            "`amigo import-carmen`, seed 1): pseudo-sonar from the laser for the six front "
+            "transducers, the corrected laser poses as truth, simulated `default` odometry."
+        )
+    lines += [
+        "- ATE: RMSE of the position error against the true trajectory, with no re-alignment "
+        "(the start pose is known); ATE / odometry: the same divided by raw odometry's ATE.",
+        "- Map score: the share of known cells labelled right (belief >= 0.7 within two cells "
+        "of a true wall, or <= 0.3 in the free space reachable from the start), "
+        "`slam.mapping.map_metrics`.",
+        "- Thesis (Appendix C): maturity 45 in-range readings, +-1 cell x +-3 deg at 1 deg "
+        "(63 poses), score = summed absolute difference with an empty overlap as a perfect "
+        "match, sensor model half-angle 7 deg (the Matlab `sonar_model`'s B).",
+        "- Ours: maturity 180, label score (share of confidently known cells whose "
+        "occupied/free label disagrees), at least 40 common cells before anything is "
+        "corrected, the search growing by a cell and a degree per 1.5 m travelled without a "
+        "registration (up to +-3 cells x +-6 deg), half-angle 15 deg. Rows 'ours, ...' undo "
+        "one of these changes each.",
+        "",
+    ]
+    for name, runs in results.items():
+        lines += [f"## {name}", "", HEADER]
+        lines += [_row(variant, r.metrics) for variant, r in runs.items()]
+        lines.append("")
+    seeds = ", ".join(str(s) for s in EXTRA_SEEDS)
+    lines += [
+        "## How much one run varies",
+        "",
+        f"ATE / odometry's ATE on the main recording and on recordings with seeds {seeds} "
+        "(same rooms, same length, same noise preset); single runs vary a lot, because one bad "
+        "registration stays in the map and everything after it is registered against it.",
+        "",
+        "| room | mapping | ATE / odometry per seed | median |",
+        "|---|---|---|---|",
+    ]
+    for room, rows in ratios.items():
+        for name, values in rows.items():
+            per_seed = ", ".join(f"{v:.2f}" for v in values)
+            lines.append(f"| {room} | {name} | {per_seed} | {np.median(values):.2f} |")
+    lines.append("")
+    lines += [
+        "## Search space (figure 5.6)",
+        "",
+        "Our defaults otherwise, with the search fixed (no growth).",
+        "",
+    ]
+    for room, runs in search.items():
+        lines += [f"### {room}", "", HEADER]
+        lines += [_row(f"+-{c} cells x +-{d:g} deg", r.metrics) for (c, d), r in runs.items()]
+        lines.append("")
+    lines += [
+        "## Figures",
+        "",
+        "Maps without and with continuous localization (figure 5.4):",
+        "",
+        "![maps](figures/maps_localization.png)",
+        "",
+        "The effect of the search space (figure 5.6):",
+        "",
+        "![search room1](figures/search_space_room1.png)",
+        "",
+        "![search room2](figures/search_space_room2.png)",
+        "",
+        "Localization error over time:",
+        "",
+        "![errors](figures/error_over_time.png)",
+        "",
+        "The open-area problem (section 5.7) in room2:",
+        "",
+        "![open area](figures/open_area.png)",
+        "",
+        "## Compared with the thesis",
+        "",
+    ]
+    lines += discussion(results, search, ratios)
+    args.out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def discussion(results, search, ratios) -> list[str]:
+    def m(room: str, name: str) -> dict:
+        return results[room][name].metrics
+
+    out = []
+    for room in ("room1", "room2"):
+        odo, thesis = m(room, "odometry only"), m(room, "thesis (Appendix C)")
+        ours, perfect = m(room, "ours (defaults)"), m(room, "ours, perfect odometry")
+        median = np.median(ratios[room]["ours (defaults)"])
+        thesis_median = np.median(ratios[room]["thesis (Appendix C)"])
+        out.append(
+            f"- {room}: odometry alone drifts to an ATE of {odo['ate_rmse_mm']:.0f} mm "
+            f"(heading RMSE {odo['heading_rmse_deg']:.0f} deg); the thesis's localization "
+            f"gives {thesis['ate_rmse_mm']:.0f} mm (ratio {thesis['ate_ratio']:.2f}, median "
+            f"over seeds {thesis_median:.2f}), ours {ours['ate_rmse_mm']:.0f} mm (ratio "
+            f"{ours['ate_ratio']:.2f}, median over seeds {median:.2f}); map scores "
+            f"{odo['map_score']:.2f}, {thesis['map_score']:.2f}, {ours['map_score']:.2f}. "
+            f"From perfect odometry our localization ends at an ATE of "
+            f"{perfect['ate_rmse_mm']:.0f} mm: registration noise, not odometry, sets that floor."
+        )
+    for room, runs in search.items():
+        best = min(runs, key=lambda k, r=runs: r[k].metrics["ate_rmse_mm"])
+        ate = {k: r.metrics["ate_rmse_mm"] for k, r in runs.items()}
+        larger = "worse" if ate[(2, 6.0)] > ate[(1, 3.0)] else "not worse"
+        out.append(
+            f"- Search space, {room}: the lowest ATE came from +-{best[0]} cells x "
+            f"+-{best[1]:g} deg ({ate[best]:.0f} mm); the thesis's +-1 x +-3 gave "
+            f"{ate[(1, 3.0)]:.0f} mm, the largest, +-2 x +-6, {ate[(2, 6.0)]:.0f} mm ({larger}, "
+            f"where the thesis found larger searches worse), and +-1 cell x +-0 deg "
+            f"{ate[(1, 0.0)]:.0f} mm against odometry's {ate[(0, 0.0)]:.0f} mm: the odometry "
+            "error that matters is in the heading."
+        )
+    for room in ("room1", "room2"):
+        ours, young = m(room, "ours (defaults)"), m(room, "ours, maturity 45")
+        guard = m(room, "ours, no overlap guard")
+        registrations = results[room]["ours (defaults)"].registrations
+        # The first short-term map has nothing to register against: not counted.
+        refused = sum(not r.accepted and r.readings > 0 for r in registrations[1:])
+        median = float(np.median(ratios[room]["ours (defaults)"]))
+        out.append(
+            f"- {room}: maturity 45 instead of 180 gives an ATE of {young['ate_rmse_mm']:.0f} mm "
+            f"against {ours['ate_rmse_mm']:.0f} mm. The overlap guard refused "
+            f"{refused} of the other {ours['registrations'] - 1} corrections (ATE without it "
+            f"{guard['ate_rmse_mm']:.0f} mm). The median ratio over seeds, {median:.2f}, "
+            f"{'meets' if median < 0.5 else 'misses'} the target of well under 0.5."
+        )
+    out += [
+        "- The open-area problem (section 5.7) is the figure above: room2's open centre gives "
+        "long stretches with few in-range readings, short-term maps then span long paths, and "
+        "the heading error accumulated inside one of them cannot be searched away.",
+        "- We do not know the thesis's errors (it reports maps, not numbers), and our sonar and "
+        "odometry are simulated, so differences are of setting as much as of method. Rows that "
+        "undo one change each often differ from the defaults by less than the spread between "
+        "seeds: read single-run differences of less than about a factor of two as noise.",
+    ]
+    if "intel" in results:
+        odo, ours = m("intel", "odometry only"), m("intel", "ours (defaults)")
+        period = float(np.median(np.diff(results["intel"]["ours (defaults)"].times)))
+        out.append(
+            f"- Intel: odometry ATE {odo['ate_rmse_mm']:.0f} mm, ours {ours['ate_rmse_mm']:.0f} mm "
+            f"(ratio {ours['ate_ratio']:.2f}). The log has a scan every {period:.1f} s over "
+            "500 m, so the robot moves about half a metre between two sweeps: short-term maps "
+            "span many metres and continuous localization, made for dense sweeps, has little "
+            "to work with."
+        )
+    return out
+
+
+if __name__ == "__main__":
+    main()

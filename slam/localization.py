@@ -1,0 +1,329 @@
+"""Continuous localization (thesis sections 4.6 and 5.6): short-term maps registered on the
+long-term map.
+
+Sweeps are fused into a short-term map until it is mature (a number of in-range readings, not an
+age: section 5.7). The pose generator proposes corrections around the believed pose; each is scored
+by the absolute difference between the short-term map, moved by the correction, and the long-term
+map over the cells both know. The best correction is applied to the pose from then on, and the
+short-term map is fused into the long-term map at the corrected poses.
+
+Where this differs from the thesis, and why:
+
+- A correction whose overlap with the long-term map is below ``min_overlap`` cells is not a
+  candidate, and without any candidate nothing is corrected. The thesis scores an empty overlap as a
+  perfect match (score 0), so a short-term map over unknown ground can pull the pose anywhere.
+- The score compares labels, not beliefs. The thesis's sum of absolute differences of beliefs
+  (``score="sum"``) favours corrections that push the short-term map off the known map, because
+  every cell that leaves the overlap lowers the sum; dividing by the overlap (``score="mean"``)
+  fixes that, but is still dominated by how saturated the long-term map is under the short-term
+  map (a young short-term map's free cells sit near 0.3, the long-term map's near 0), not by
+  alignment. ``score="labels"`` (the default) is the mean absolute difference of the two maps'
+  occupied/free labels over the cells the long-term map knows confidently: the share of cells
+  on which they disagree.
+- The search space grows by one cell and one step of heading for every ``grow_every_mm`` travelled
+  since the last accepted registration (the "ideal pose generator" of section 5.8): odometry error
+  grows with distance, so a long short-term map, or one after skipped registrations, needs a wider
+  search. ``grow_every_mm=None`` keeps the thesis's fixed search.
+- The short-term map is registered as a rigid set of cells rotated about the first pose of the
+  short-term map (all candidates at once, as array operations), and fused into the long-term map by
+  applying the sensor model again at the corrected poses instead of resampling a rotated grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slam.grid import OccupancyGrid, check_positive
+from slam.sensor_model import SonarModel
+
+SCORES = ("labels", "mean", "sum")
+"""Registration scores; see ``register``."""
+
+CONFIDENT = 0.1
+"""The ``labels`` score uses long-term cells whose belief is at least this far from 0.5."""
+
+
+@dataclass(frozen=True)
+class LocalizationConfig:
+    """Parameters of continuous localization (thesis section 5.8).
+
+    Attributes:
+        maturity: in-range readings fused into a short-term map before it is registered. The
+            thesis used 45; in our simulated rooms 45 readings are too few to register reliably
+            (the localized ATE is worse than odometry's) and 180 works best (docs/experiments.md).
+        search_cells: the pose generator's x and y range, +- cells (1).
+        search_deg: the pose generator's heading range, +- degrees (3).
+        step_deg: heading resolution of the pose generator (1 degree: with the defaults,
+            3 x 3 x 7 = 63 poses).
+        min_overlap: cells both maps must know for a correction to be considered.
+        score: ``"labels"``, ``"mean"`` or the thesis's ``"sum"`` (see ``register``).
+        grow_every_mm: widen the search by one cell and one step per this distance travelled since
+            the last accepted registration (mm); None for the thesis's fixed search.
+        max_search_cells / max_search_deg: the widest search growth may reach.
+        enabled: False maps with odometry alone (the baseline of figure 5.4).
+    """
+
+    maturity: int = 180
+    search_cells: int = 1
+    search_deg: float = 3.0
+    step_deg: float = 1.0
+    min_overlap: int = 40
+    score: str = "labels"
+    grow_every_mm: float | None = 1500.0
+    max_search_cells: int = 3
+    max_search_deg: float = 6.0
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.maturity, int) and self.maturity >= 1):
+            raise ValueError(f"maturity must be an integer >= 1, got {self.maturity!r}")
+        for name in ("search_cells", "max_search_cells", "min_overlap"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 0):
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        for name in ("search_deg", "max_search_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        check_positive(self.step_deg, "step_deg")
+        if self.score not in SCORES:
+            raise ValueError(f"score must be one of {SCORES}, got {self.score!r}")
+        if self.grow_every_mm is not None:
+            check_positive(self.grow_every_mm, "grow_every_mm")
+
+    def search_space(self, travelled_mm: float) -> tuple[int, float]:
+        """``(cells, degrees)`` to search after travelling ``travelled_mm`` unregistered."""
+        if self.grow_every_mm is None:
+            return self.search_cells, self.search_deg
+        extra = int(travelled_mm // self.grow_every_mm)
+        return (
+            max(self.search_cells, min(self.max_search_cells, self.search_cells + extra)),
+            max(self.search_deg, min(self.max_search_deg, self.search_deg + extra * self.step_deg)),
+        )
+
+
+def candidate_poses(cells: int, degrees: float, step_deg: float) -> np.ndarray:
+    """The pose generator: (k, 3) corrections ``(dx cells, dy cells, dth deg)``.
+
+    Sorted by size, so that among equally good corrections the smallest (first) wins.
+    """
+    n_steps = math.floor(degrees / step_deg + 1e-9)
+    dth = np.arange(-n_steps, n_steps + 1) * step_deg
+    shifts = np.arange(-cells, cells + 1)
+    grid = np.array(np.meshgrid(shifts, shifts, dth, indexing="ij")).reshape(3, -1).T
+    size = np.abs(grid[:, 0]) + np.abs(grid[:, 1]) + np.abs(grid[:, 2]) / step_deg
+    return grid[np.argsort(size, kind="stable")].astype(np.float64)
+
+
+@dataclass
+class Registration:
+    """The outcome of registering one short-term map.
+
+    Attributes:
+        correction: ``(dx mm, dy mm, dth deg)`` applied, rotation about ``anchor``; zeros if none.
+        anchor: ``(x, y)`` the rotation is about (mm): the short-term map's first pose.
+        accepted: a candidate had enough overlap and was applied.
+        overlap: cells both maps know at the chosen correction.
+        candidates: poses the generator proposed.
+        readings: in-range readings in the short-term map.
+    """
+
+    correction: np.ndarray
+    anchor: np.ndarray
+    accepted: bool
+    overlap: int
+    candidates: int
+    readings: int
+
+
+def apply_correction(poses: np.ndarray, correction: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """Rotate (n, 3) poses by ``correction[2]`` degrees about ``anchor``, then shift them."""
+    a = math.radians(correction[2])
+    c, s = math.cos(a), math.sin(a)
+    dx, dy = poses[:, 0] - anchor[0], poses[:, 1] - anchor[1]
+    out = np.empty_like(poses)
+    out[:, 0] = anchor[0] + c * dx - s * dy + correction[0]
+    out[:, 1] = anchor[1] + s * dx + c * dy + correction[1]
+    out[:, 2] = (poses[:, 2] + correction[2] + 180.0) % 360.0 - 180.0
+    return out
+
+
+def register(
+    short_term: OccupancyGrid,
+    long_term: OccupancyGrid,
+    anchor: np.ndarray,
+    candidates: np.ndarray,
+    min_overlap: int,
+    score: str = "labels",
+) -> tuple[int, int, np.ndarray]:
+    """Score every candidate correction of a short-term map against the long-term map at once.
+
+    Args:
+        short_term: the short-term map (evidence only, prior 0.5).
+        long_term: the long-term map.
+        anchor: ``(x, y)`` the candidate rotations are about (mm).
+        candidates: (k, 3) corrections ``(dx cells, dy cells, dth deg)``.
+        min_overlap: fewest common cells a candidate needs.
+        score: over the cells both maps know, ``"sum"`` is the thesis's
+            ``sum |long - short|`` of beliefs, ``"mean"`` that sum divided by the overlap, and
+            ``"labels"`` the mean of ``|label(long) - label(short)|`` (label 1 for a belief above
+            0.5, else 0) over the cells whose long-term belief is at least ``CONFIDENT`` from 0.5.
+
+    Returns:
+        ``(best, overlap, scores)``: the best candidate's index (-1 if none has enough overlap),
+        its overlap in cells, and every candidate's score (inf where the overlap is too small).
+    """
+    rows, cols = np.nonzero(short_term.known())
+    c = short_term.cell_mm
+    px = (cols + short_term.ix0 + 0.5) * c - anchor[0]
+    py = (rows + short_term.iy0 + 0.5) * c - anchor[1]
+    p_short = short_term.probabilities()[rows, cols][None, :]
+    angles = np.unique(candidates[:, 2])
+    rad = np.radians(angles)[:, None]
+    # Rotated cell centres for each distinct angle: (angles, cells).
+    rx = anchor[0] + np.cos(rad) * px - np.sin(rad) * py
+    ry = anchor[1] + np.sin(rad) * px + np.cos(rad) * py
+    which = np.searchsorted(angles, candidates[:, 2])
+    ix = np.floor(rx[which] / c).astype(np.int64) + candidates[:, 0:1].astype(np.int64)
+    iy = np.floor(ry[which] / c).astype(np.int64) + candidates[:, 1:2].astype(np.int64)
+    p_long, known = long_term.lookup(ix, iy)
+    if score == "labels":
+        known &= np.abs(p_long - 0.5) >= CONFIDENT
+        total = (known & ((p_long > 0.5) != (p_short > 0.5))).sum(axis=1).astype(np.float64)
+    else:
+        total = np.where(known, np.abs(p_long - p_short), 0.0).sum(axis=1)
+    overlap = known.sum(axis=1)
+    scores = total if score == "sum" else total / np.maximum(overlap, 1)
+    scores = np.where(overlap >= max(min_overlap, 1), scores, np.inf)
+    best = int(np.argmin(scores))
+    if not np.isfinite(scores[best]):
+        return -1, 0, scores
+    return best, int(overlap[best]), scores
+
+
+@dataclass
+class ContinuousLocalizer:
+    """Builds the long-term map from sweeps and corrects the odometry as it goes.
+
+    Feed sweeps in order with ``add_sweep``; the estimate of the current pose is ``estimate(odom)``.
+    The map frame is the frame of ``initial_correction`` applied to odometry (by default the
+    odometry frame itself).
+
+    Args:
+        sensor: the sonar model (also fixes the cell size).
+        config: localization parameters.
+        initial_correction: ``(x mm, y mm, th deg)``: where odometry's origin lies in the map frame.
+        grid: the long-term map to fill (a new growing grid by default).
+    """
+
+    sensor: SonarModel
+    config: LocalizationConfig = field(default_factory=LocalizationConfig)
+    initial_correction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    grid: OccupancyGrid | None = None
+    registrations: list[Registration] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.grid is None:
+            self.grid = OccupancyGrid(self.sensor.cell_mm)
+        elif self.grid.cell_mm != self.sensor.cell_mm:
+            raise ValueError(
+                f"grid cell_mm {self.grid.cell_mm} differs from the sensor model's "
+                f"{self.sensor.cell_mm}"
+            )
+        self.long_term: OccupancyGrid = self.grid
+        # The correction maps odometry to the map frame: rotation by `_rot` deg about the
+        # odometry origin, then translation `_shift` (mm).
+        x, y, th = (float(v) for v in self.initial_correction)
+        self._rot = th
+        self._shift = np.array([x, y])
+        self._odom: list[np.ndarray] = []
+        self._ranges: list[np.ndarray] = []
+        self._readings = 0
+        self._last_odom: np.ndarray | None = None
+        self._travelled = 0.0
+        self.fused_poses: list[np.ndarray] = []
+        """Per sweep, the map-frame pose it was fused into the long-term map at."""
+
+    # -- the correction -------------------------------------------------------------------------
+
+    def estimate(self, odometry: np.ndarray) -> np.ndarray:
+        """Map-frame poses (n, 3) for odometry poses (n, 3) with the current correction."""
+        odometry = np.asarray(odometry, dtype=np.float64).reshape(-1, 3)
+        return apply_correction(odometry, np.array([*self._shift, self._rot]), np.zeros(2))
+
+    def _compose(self, correction: np.ndarray, anchor: np.ndarray) -> None:
+        """Follow the current correction by ``correction`` (rotation about ``anchor``)."""
+        a = math.radians(correction[2])
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        self._shift = anchor + rot @ (self._shift - anchor) + correction[:2]
+        self._rot = (self._rot + correction[2] + 180.0) % 360.0 - 180.0
+
+    # -- sweeps ---------------------------------------------------------------------------------
+
+    @property
+    def pending_sweeps(self) -> int:
+        """Sweeps waiting in the current short-term map."""
+        return len(self._odom)
+
+    def add_sweep(self, odometry: np.ndarray, ranges: np.ndarray) -> Registration | None:
+        """Add one sweep; register and fuse the short-term map once it is mature.
+
+        Args:
+            odometry: the odometry pose ``(x mm, y mm, th deg)`` of the sweep.
+            ranges: one range per transducer (mm).
+
+        Returns:
+            The registration, when this sweep made the short-term map mature.
+        """
+        odometry = np.asarray(odometry, dtype=np.float64)
+        ranges = np.asarray(ranges, dtype=np.float64)
+        if self._last_odom is not None:
+            self._travelled += math.hypot(*(odometry[:2] - self._last_odom[:2]))
+        self._last_odom = odometry
+        self._odom.append(odometry)
+        self._ranges.append(ranges)
+        self._readings += int(np.count_nonzero(self.sensor.in_range(ranges)))
+        if self._readings >= self.config.maturity:
+            return self.flush()
+        return None
+
+    def flush(self) -> Registration | None:
+        """Register and fuse the current short-term map now, mature or not."""
+        if not self._odom:
+            return None
+        odom = np.array(self._odom)
+        ranges = np.array(self._ranges)
+        readings = self._readings
+        self._odom, self._ranges, self._readings = [], [], 0
+        poses = self.estimate(odom)
+        anchor = poses[0, :2].copy()
+        correction = np.zeros(3)
+        accepted, overlap, n_candidates = False, 0, 0
+        if self.config.enabled and readings:
+            short_term = OccupancyGrid(self.sensor.cell_mm)
+            short_term.fuse(*self.sensor.evidence(poses, ranges))
+            cells, degrees = self.config.search_space(self._travelled)
+            candidates = candidate_poses(cells, degrees, self.config.step_deg)
+            n_candidates = len(candidates)
+            best, overlap, _ = register(
+                short_term,
+                self.long_term,
+                anchor,
+                candidates,
+                self.config.min_overlap,
+                self.config.score,
+            )
+            if best >= 0:
+                accepted = True
+                correction = candidates[best] * np.array([self.sensor.cell_mm] * 2 + [1.0])
+                self._compose(correction, anchor)
+                poses = apply_correction(poses, correction, anchor)
+                self._travelled = 0.0
+        self.long_term.fuse(*self.sensor.evidence(poses, ranges))
+        self.fused_poses.extend(poses)
+        result = Registration(correction, anchor, accepted, overlap, n_candidates, readings)
+        self.registrations.append(result)
+        return result

@@ -1,0 +1,242 @@
+"""Mapping a whole recording, with or without continuous localization, and scoring the result.
+
+The map frame is the world frame when the log says where odometry started (``start_pose``, or the
+first true pose): the start pose is known, so trajectories are compared with the truth without any
+re-alignment. Without that, the map frame is the odometry frame.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from slam.grid import OccupancyGrid
+from slam.localization import ContinuousLocalizer, LocalizationConfig, Registration
+from slam.log import Log
+from slam.sensor_model import SonarModel
+
+OCCUPIED_THRESHOLD = 0.7
+"""Cells at least this likely occupied count as occupied (the thesis's final map, Appendix C)."""
+FREE_THRESHOLD = 0.3
+"""Cells at most this likely occupied count as free."""
+MAP_TOLERANCE_CELLS = 2
+"""An occupied cell this close (cells) to a true wall is correct: sonar places echoes within about
+a cell of the surface, and wall cells of the true map are where a wall passes through a cell."""
+
+
+@dataclass
+class MappingResult:
+    """A mapped recording.
+
+    Attributes:
+        grid: the long-term map.
+        poses: (n, 3) estimated poses in the map frame, each the pose its sweep was fused at.
+        odometry: (n, 3) odometry in the map frame (start pose applied, nothing corrected).
+        true_poses: (n, 3) true poses in the map frame, or None.
+        times: (n,) record times (s).
+        registrations: one per short-term map.
+        seconds: wall time of the mapping (s).
+        metrics: see ``trajectory_metrics`` and ``map_metrics``.
+    """
+
+    grid: OccupancyGrid
+    poses: np.ndarray
+    odometry: np.ndarray
+    true_poses: np.ndarray | None
+    times: np.ndarray
+    registrations: list[Registration]
+    seconds: float
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    def position_errors(self, poses: np.ndarray | None = None) -> np.ndarray:
+        """Per-sweep position error (mm) of ``poses`` (default the estimate) against the truth."""
+        if self.true_poses is None:
+            raise ValueError("the recording has no true poses")
+        poses = self.poses if poses is None else poses
+        return np.hypot(*(poses[:, :2] - self.true_poses[:, :2]).T)
+
+
+def start_transform(log: Log) -> tuple[float, float, float] | None:
+    """Where odometry's origin lies in the world (mm, mm, deg), if the log says or implies it."""
+    start = log.start_pose
+    if start is not None:
+        return (start.x, start.y, start.th)
+    if log.true_poses is not None and len(log) and np.isfinite(log.true_poses[0]).all():
+        # At the first record odometry and truth describe the same pose: origin o with
+        # o.compose(odometry) == truth.
+        truth, odom = log.true_poses[0], log.poses[0]
+        th = truth[2] - odom[2]
+        c, s = math.cos(math.radians(th)), math.sin(math.radians(th))
+        return (
+            float(truth[0] - (c * odom[0] - s * odom[1])),
+            float(truth[1] - (s * odom[0] + c * odom[1])),
+            float(th),
+        )
+    return None
+
+
+def trajectory_metrics(
+    estimate: np.ndarray, truth: np.ndarray, prefix: str = ""
+) -> dict[str, float]:
+    """ATE (RMSE of position error, no re-alignment), final position error, heading RMSE.
+
+    Rows where the truth is NaN are skipped.
+    """
+    ok = np.isfinite(truth).all(axis=1)
+    if not ok.any():
+        return {}
+    est, ref = estimate[ok], truth[ok]
+    err = np.hypot(*(est[:, :2] - ref[:, :2]).T)
+    dth = (est[:, 2] - ref[:, 2] + 180.0) % 360.0 - 180.0
+    return {
+        f"{prefix}ate_rmse_mm": float(np.sqrt(np.mean(err**2))),
+        f"{prefix}final_error_mm": float(err[-1]),
+        f"{prefix}heading_rmse_deg": float(np.sqrt(np.mean(dth**2))),
+    }
+
+
+def _dilate(mask: np.ndarray, cells: int) -> np.ndarray:
+    """Binary dilation by ``cells`` in city-block distance (numpy shifts; no scipy)."""
+    out = mask.copy()
+    for _ in range(cells):
+        grown = out.copy()
+        grown[1:, :] |= out[:-1, :]
+        grown[:-1, :] |= out[1:, :]
+        grown[:, 1:] |= out[:, :-1]
+        grown[:, :-1] |= out[:, 1:]
+        out = grown
+    return out
+
+
+def reachable(walls: np.ndarray, row: int, col: int) -> np.ndarray:
+    """Cells 4-connected to ``(row, col)`` without crossing a wall cell."""
+    seen = np.zeros_like(walls)
+    if not (0 <= row < walls.shape[0] and 0 <= col < walls.shape[1]) or walls[row, col]:
+        return seen
+    seen[row, col] = True
+    free = ~walls
+    while True:
+        grown = _dilate(seen, 1) & free
+        if np.array_equal(grown, seen):
+            return seen
+        seen = grown
+
+
+def map_metrics(
+    grid: OccupancyGrid, walls: np.ndarray, start_xy: tuple[float, float]
+) -> dict[str, float]:
+    """Agreement of the map with the true one.
+
+    Args:
+        grid: the map.
+        walls: the true wall cells on the grid's window (rows = y upward), same shape.
+        start_xy: a free point (mm) from which the true free space is flood-filled.
+
+    Returns:
+        ``map_score`` (share of known cells labelled right: occupied within
+        ``MAP_TOLERANCE_CELLS`` (city-block) of a wall, or free in the free space reachable
+        from the start),
+        ``map_occupied_precision``, ``map_free_precision``, ``map_known_cells``.
+    """
+    p = grid.probabilities()
+    occupied = p >= OCCUPIED_THRESHOLD
+    free = p <= FREE_THRESHOLD
+    near_wall = _dilate(walls, MAP_TOLERANCE_CELLS)
+    ix, iy = grid.cell_of(start_xy[0], start_xy[1])
+    open_space = reachable(walls, int(iy) - grid.iy0, int(ix) - grid.ix0)
+    good_occ = int(np.count_nonzero(occupied & near_wall))
+    good_free = int(np.count_nonzero(free & open_space))
+    n_occ, n_free = int(np.count_nonzero(occupied)), int(np.count_nonzero(free))
+    return {
+        "map_score": (good_occ + good_free) / max(n_occ + n_free, 1),
+        "map_occupied_precision": good_occ / max(n_occ, 1),
+        "map_free_precision": good_free / max(n_free, 1),
+        "map_known_cells": int(np.count_nonzero(grid.known())),
+    }
+
+
+def true_walls(world: str, grid: OccupancyGrid) -> np.ndarray:
+    """The named simulator world's walls rasterized onto the grid's window."""
+    from backends.sim.worlds import load_world
+
+    rows, cols = grid.shape
+    image = load_world(world).geometry.rasterize(grid.cell_mm, grid.extent_mm)
+    return image[:rows, :cols]
+
+
+def map_log(
+    log: Log,
+    *,
+    config: LocalizationConfig | None = None,
+    sensor: SonarModel | None = None,
+    cell_mm: float = 35.0,
+    progress: Callable[[int], None] | None = None,
+    score_map: bool = True,
+) -> MappingResult:
+    """Map a recording and compute its metrics.
+
+    Args:
+        log: the recording.
+        config: localization parameters; ``LocalizationConfig(enabled=False)`` maps with odometry
+            alone. Default: the thesis's parameters with this module's improvements.
+        sensor: the sonar model; default the thesis's, for the log's sonar poses and ``cell_mm``.
+        cell_mm: grid cell size (mm) when ``sensor`` is not given.
+        progress: called with the number of sweeps done, now and then.
+        score_map: compare with the true map when the log names a simulator world.
+
+    Returns:
+        The map, trajectories and ``metrics``: ``ate_rmse_mm``, ``final_error_mm``,
+        ``heading_rmse_deg``, the same with an ``odometry_`` prefix, ``ate_ratio`` (estimate's
+        ATE / odometry's) where the truth is known; ``map_*`` where the world is known;
+        ``seconds``, ``sweeps``, ``registrations``, ``accepted_registrations``.
+    """
+    config = LocalizationConfig() if config is None else config
+    sensor = SonarModel(log.sonar_poses, cell_mm=cell_mm) if sensor is None else sensor
+    if sensor.sonar_count != log.sonar.shape[1]:
+        raise ValueError(
+            f"the sensor model has {sensor.sonar_count} sonars, the log {log.sonar.shape[1]}"
+        )
+    start = start_transform(log) or (0.0, 0.0, 0.0)
+    started = time.perf_counter()
+    localizer = ContinuousLocalizer(sensor, config, initial_correction=start)
+    for i in range(len(log)):
+        localizer.add_sweep(log.poses[i], log.sonar[i])
+        if progress is not None and i % 256 == 255:
+            progress(i + 1)
+    localizer.flush()
+    seconds = time.perf_counter() - started
+    if progress is not None:
+        progress(len(log))
+    odometry = ContinuousLocalizer(sensor, initial_correction=start).estimate(log.poses)
+    poses = np.array(localizer.fused_poses).reshape(-1, 3)
+    result = MappingResult(
+        grid=localizer.long_term,
+        poses=poses,
+        odometry=odometry,
+        true_poses=log.true_poses,
+        times=log.times,
+        registrations=localizer.registrations,
+        seconds=seconds,
+    )
+    metrics: dict[str, Any] = {}
+    if log.true_poses is not None:
+        metrics |= trajectory_metrics(poses, log.true_poses)
+        metrics |= trajectory_metrics(odometry, log.true_poses, "odometry_")
+        if metrics.get("odometry_ate_rmse_mm"):
+            metrics["ate_ratio"] = metrics["ate_rmse_mm"] / metrics["odometry_ate_rmse_mm"]
+    world = log.header.get("world")
+    if score_map and world and len(log):
+        metrics |= map_metrics(result.grid, true_walls(world, result.grid), start[:2])
+    metrics |= {
+        "seconds": seconds,
+        "sweeps": len(log),
+        "registrations": len(localizer.registrations),
+        "accepted_registrations": sum(r.accepted for r in localizer.registrations),
+    }
+    result.metrics = metrics
+    return result

@@ -1,0 +1,293 @@
+"""``SlamObservation``: sonar SLAM as a Gymnasium observation wrapper, and the ``Explore`` task.
+
+The wrapper feeds every step's sonar sweep and odometry pose (from ``info["sonar_mm"]`` and
+``info["odometry_pose"]``, as ``amigo_env`` envs report them) to a ``ContinuousLocalizer`` and adds
+flat Dict keys to the observation (SB3's ``MultiInputPolicy`` rejects nested Dicts):
+
+- ``obs``: the wrapped env's observation (a Dict's own keys are kept instead);
+- ``map``: the egocentric patch, ``Box(0, 255, (1, p, p), uint8)``: the robot at the centre,
+  heading up, one cell per pixel; 0 occupied, 255 free, 128 unknown (a channel-first image);
+- ``pose``: the estimated pose, ``Box((4,), float32)``: x, y (m, clipped to
+  +-``pose_range_m``), cos and sin of the heading, in the episode's odometry frame;
+- ``full_map`` (with ``full_map=True``): ``Box(0, 255, (1, n, n), uint8)``, the whole map within
+  ``full_map_mm`` around the start, x to the right, y up.
+
+The map frame is the odometry frame of the episode (the robot starts at (0, 0, 0)), on the
+simulator and the real robot alike. Where ``info["true_pose"]`` is known, the first one of the
+episode relates it to the map frame, and ``info`` gains ``slam_error_mm`` and
+``slam_heading_error_deg`` (estimate vs truth) next to ``odometry_error_mm``; always
+``slam_pose`` (a ``Pose``), ``map_known_cells``, ``map_new_cells`` (this step),
+``map_occupied_cells`` and ``slam_registrations``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from amigo_env.state import Pose
+from slam.grid import OccupancyGrid
+from slam.localization import ContinuousLocalizer, LocalizationConfig
+from slam.mapping import OCCUPIED_THRESHOLD
+from slam.sensor_model import SonarModel
+
+
+class SlamObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Adds a sonar map and the SLAM pose estimate to an ``amigo_env`` environment.
+
+    Args:
+        env: an env whose ``info`` carries ``sonar_mm`` and ``odometry_pose`` (every
+            ``amigo_env`` env); ``env.unwrapped.model`` gives the sonar poses.
+        patch_cells: side of the egocentric ``map`` patch (cells, >= 8; SB3's default image
+            encoder needs at least 36).
+        full_map: also add the whole map as ``full_map``.
+        full_map_mm: side of the ``full_map`` square around the start (mm).
+        pose_range_m: the ``pose`` observation's position bound (m).
+        cell_mm: grid cell size (mm).
+        localization: a ``LocalizationConfig`` (default ``LocalizationConfig()``);
+            ``LocalizationConfig(enabled=False)`` maps by odometry alone.
+        sensor_options: keyword arguments of ``SonarModel`` (for example ``half_angle_deg``).
+
+    Raises:
+        ValueError: a bad size or cell size, or an env without an ``amigo_env`` robot model.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        *,
+        patch_cells: int = 64,
+        full_map: bool = False,
+        full_map_mm: float = 10_000.0,
+        pose_range_m: float = 100.0,
+        cell_mm: float = 35.0,
+        localization: LocalizationConfig | None = None,
+        sensor_options: dict[str, float] | None = None,
+    ) -> None:
+        if not (isinstance(patch_cells, int) and patch_cells >= 8):
+            raise ValueError(f"patch_cells must be an integer >= 8, got {patch_cells!r}")
+        if not (math.isfinite(full_map_mm) and full_map_mm >= 8 * cell_mm):
+            raise ValueError(f"full_map_mm must be at least 8 cells, got {full_map_mm!r}")
+        if not (math.isfinite(pose_range_m) and pose_range_m > 0):
+            raise ValueError(f"pose_range_m must be a positive number, got {pose_range_m!r}")
+        model = getattr(env.unwrapped, "model", None)
+        if model is None or not hasattr(model, "sonar_array"):
+            raise ValueError(f"{env} has no amigo_env robot model (env.unwrapped.model)")
+        self.sensor = SonarModel.from_robot(model, cell_mm=cell_mm, **(sensor_options or {}))
+        self.config = LocalizationConfig() if localization is None else localization
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            patch_cells=patch_cells,
+            full_map=full_map,
+            full_map_mm=full_map_mm,
+            pose_range_m=pose_range_m,
+            cell_mm=cell_mm,
+            localization=localization,
+            sensor_options=sensor_options,
+        )
+        gym.ObservationWrapper.__init__(self, env)
+        self.patch_cells = patch_cells
+        self.full_map = full_map
+        self.full_map_cells = round(full_map_mm / cell_mm)
+        self.pose_range_m = float(pose_range_m)
+        inner = env.observation_space
+        entries: dict[str, spaces.Space] = (
+            dict(inner.spaces) if isinstance(inner, spaces.Dict) else {"obs": inner}
+        )
+        # Channel-first (1, p, p): SB3's MultiInputPolicy recognises it as an image.
+        entries["map"] = spaces.Box(0, 255, (1, patch_cells, patch_cells), dtype=np.uint8)
+        bound = np.array([self.pose_range_m, self.pose_range_m, 1.0, 1.0], dtype=np.float32)
+        entries["pose"] = spaces.Box(-bound, bound, dtype=np.float32)
+        if full_map:
+            n = self.full_map_cells
+            entries["full_map"] = spaces.Box(0, 255, (1, n, n), dtype=np.uint8)
+        self.observation_space = spaces.Dict(entries)
+        # The patch's cell centres in the robot frame: row 0 ahead, column 0 to the left.
+        half = (patch_cells - 1) / 2.0
+        ahead = (half - np.arange(patch_cells))[:, None] * cell_mm
+        left = (half - np.arange(patch_cells))[None, :] * cell_mm
+        self._patch_forward = np.broadcast_to(ahead, (patch_cells, patch_cells))
+        self._patch_left = np.broadcast_to(left, (patch_cells, patch_cells))
+        self.localizer: ContinuousLocalizer | None = None
+        self._truth_origin: Pose | None = None
+        self._known_cells = 0
+        self._new_cells = 0
+        self._occupied_cells: int | None = None
+        self._occupied_logodds = math.log(OCCUPIED_THRESHOLD / (1.0 - OCCUPIED_THRESHOLD))
+        self._last_info: dict[str, Any] = {}
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        """The long-term map of the current episode."""
+        if self.localizer is None:
+            raise gym.error.ResetNeeded("call reset() before reading the map")
+        return self.localizer.long_term
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        self.localizer = ContinuousLocalizer(self.sensor, self.config)
+        self._truth_origin = None
+        self._known_cells = 0
+        self._occupied_cells = None
+        observation, info = self.env.reset(seed=seed, options=options)
+        odometry, truth = _pose(info, "odometry_pose"), info.get("true_pose")
+        if truth is not None:
+            # Where the odometry frame's origin lies in the world: truth = origin o odometry.
+            truth = _as_pose(truth)
+            origin_th = truth.th - odometry.th
+            rad = math.radians(origin_th)
+            c, s = math.cos(rad), math.sin(rad)
+            self._truth_origin = Pose(
+                truth.x - (c * odometry.x - s * odometry.y),
+                truth.y - (s * odometry.x + c * odometry.y),
+                origin_th,
+            )
+        return self._update(observation, info)
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        observation, info = self._update(observation, info)
+        return observation, float(reward), terminated, truncated, info
+
+    def observation(self, observation: Any) -> dict[str, np.ndarray]:
+        entries = dict(observation) if isinstance(observation, dict) else {"obs": observation}
+        pose = self._estimate()
+        entries["map"] = self.patch(pose)[None]
+        th = math.radians(pose.th)
+        bound = self.pose_range_m
+        xy = np.clip([pose.x / 1000.0, pose.y / 1000.0], -bound, bound)
+        entries["pose"] = np.array([*xy, math.cos(th), math.sin(th)], dtype=np.float32)
+        if self.full_map:
+            entries["full_map"] = self.whole_map()[None]
+        return entries
+
+    # -- SLAM ----------------------------------------------------------------------------------
+
+    def _update(
+        self, observation: Any, info: dict[str, Any]
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        if self.localizer is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        odometry = _pose(info, "odometry_pose")
+        sonar = info.get("sonar_mm")
+        if sonar is None:
+            raise KeyError("SlamObservation needs info['sonar_mm'] (sonar ranges in mm)")
+        self._odometry = odometry
+        registration = self.localizer.add_sweep(
+            odometry.as_array(), np.asarray(sonar, dtype=np.float64)
+        )
+        # The long-term map changes only when a short-term map is fused into it, so new
+        # knowledge counts then, and the map statistics are recomputed only then.
+        self._new_cells = 0
+        if registration is not None or self._occupied_cells is None:
+            grid = self.localizer.long_term
+            known = grid.known_count()
+            self._new_cells = known - self._known_cells
+            self._known_cells = known
+            self._occupied_cells = int(np.count_nonzero(grid.logodds >= self._occupied_logodds))
+        estimate = self._estimate()
+        info = dict(info)
+        info["slam_pose"] = estimate
+        info["map_known_cells"] = self._known_cells
+        info["map_new_cells"] = self._new_cells
+        info["map_occupied_cells"] = self._occupied_cells
+        info["slam_registrations"] = len(self.localizer.registrations)
+        truth = info.get("true_pose")
+        if truth is not None and self._truth_origin is not None:
+            true_in_map = _as_pose(truth).relative_to(self._truth_origin)
+            info["slam_error_mm"] = estimate.distance_to(true_in_map)
+            info["slam_heading_error_deg"] = abs(
+                ((estimate.th - true_in_map.th) + 180.0) % 360.0 - 180.0
+            )
+            info["odometry_error_mm"] = odometry.distance_to(true_in_map)
+        return self.observation(observation), info
+
+    def _estimate(self) -> Pose:
+        assert self.localizer is not None
+        x, y, th = self.localizer.estimate(self._odometry.as_array())[0]
+        return Pose(float(x), float(y), float(th))
+
+    def patch(self, pose: Pose) -> np.ndarray:
+        """The egocentric ``map`` patch around ``pose`` (uint8, robot at the centre, heading up)."""
+        th = math.radians(pose.th)
+        c, s = math.cos(th), math.sin(th)
+        x = pose.x + c * self._patch_forward - s * self._patch_left
+        y = pose.y + s * self._patch_forward + c * self._patch_left
+        return self._image_at(x, y)
+
+    def whole_map(self) -> np.ndarray:
+        """The ``full_map`` image: ``full_map_mm`` square around the start, top row = largest y."""
+        n = self.full_map_cells
+        c = self.sensor.cell_mm
+        centres = (np.arange(n) - (n - 1) / 2.0) * c
+        return self._image_at(centres[None, :], centres[::-1, None])
+
+    def _image_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        grid = self.grid
+        ix, iy = grid.cell_of(*np.broadcast_arrays(x, y))
+        p, _ = grid.lookup(ix, iy)
+        return np.round((1.0 - p) * 255.0).astype(np.uint8)
+
+
+class ExploreReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Reward newly mapped cells: ``cell_reward`` per cell the long-term map learnt this step,
+    plus the wrapped task's ``collision`` term (from ``info["reward_terms"]``).
+
+    Args:
+        env: a ``SlamObservation``-wrapped env.
+        cell_reward: reward per newly known cell.
+    """
+
+    def __init__(self, env: gym.Env, cell_reward: float = 0.01) -> None:
+        if not (math.isfinite(cell_reward) and cell_reward > 0):
+            raise ValueError(f"cell_reward must be a positive number, got {cell_reward!r}")
+        if not isinstance(env, SlamObservation):
+            raise ValueError(f"ExploreReward wraps a SlamObservation env, got {env}")
+        gym.utils.RecordConstructorArgs.__init__(self, cell_reward=cell_reward)
+        gym.Wrapper.__init__(self, env)
+        self.cell_reward = float(cell_reward)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        observation, _, terminated, truncated, info = self.env.step(action)
+        terms = {
+            "explore": self.cell_reward * max(info["map_new_cells"], 0),
+            "collision": float(info.get("reward_terms", {}).get("collision", 0.0)),
+        }
+        info["reward_terms"] = terms
+        return observation, float(sum(terms.values())), terminated, truncated, info
+
+
+def make_explore_env(
+    *,
+    patch_cells: int = 64,
+    cell_reward: float = 0.01,
+    localization: LocalizationConfig | None = None,
+    **env_kwargs: Any,
+) -> gym.Env:
+    """The ``amigo_env/Explore-v0`` environment: map as much of the room as possible.
+
+    The wander environment (``amigo_env.envs.core.AmigoEnv``, same arguments, same backends)
+    wrapped in ``SlamObservation`` and ``ExploreReward``.
+    """
+    from amigo_env.envs.core import AmigoEnv
+
+    env_kwargs.setdefault("task", "wander")
+    env = SlamObservation(
+        AmigoEnv(**env_kwargs), patch_cells=patch_cells, localization=localization
+    )
+    return ExploreReward(env, cell_reward=cell_reward)
+
+
+def _as_pose(value: Any) -> Pose:
+    return value if isinstance(value, Pose) else Pose(*(float(v) for v in value))
+
+
+def _pose(info: dict[str, Any], key: str) -> Pose:
+    if key not in info:
+        raise KeyError(f"SlamObservation needs info[{key!r}] (an amigo_env environment)")
+    return _as_pose(info[key])

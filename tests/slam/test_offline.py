@@ -1,0 +1,91 @@
+"""``amigo slam``: the files it writes and its errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from amigo_env.cli import main
+from amigo_env.models import AMIGO_SH
+from slam.log import LogWriter, make_header, read_log
+
+
+@pytest.fixture(scope="module")
+def short_log(room1_log, tmp_path_factory) -> Path:
+    """The first three minutes of the shared room1 recording, as a file."""
+    path = Path(tmp_path_factory.mktemp("offline")) / "short.jsonl"
+    log = room1_log
+    with LogWriter(path, dict(log.header)) as writer:
+        for i in range(720):
+            writer.write(log.times[i], log.poses[i], log.sonar[i], log.true_poses[i])
+    return path
+
+
+def _read_pgm(path: Path) -> np.ndarray:
+    data = path.read_bytes()
+    magic, size, maxval, rest = data.split(b"\n", 3)
+    assert magic == b"P5" and maxval == b"255"
+    cols, rows = (int(v) for v in size.split())
+    return np.frombuffer(rest, dtype=np.uint8).reshape(rows, cols)
+
+
+def test_writes_the_maps_and_the_metrics(short_log: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main(["slam", str(short_log), "--out", str(out), "--maturity", "150"]) == 0
+    assert "sweeps mapped" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "ate_rmse_mm",
+        "final_error_mm",
+        "heading_rmse_deg",
+        "odometry_ate_rmse_mm",
+        "odometry_final_error_mm",
+        "odometry_heading_rmse_deg",
+        "map_score",
+        "seconds",
+        "sweeps",
+    ):
+        assert key in metrics, key
+    assert metrics["sweeps"] == 720 and metrics["localization"]["maturity"] == 150
+    image = matplotlib.image.imread(out / "map.png")
+    pgm = _read_pgm(out / "map.pgm")
+    assert image.shape[:2] == pgm.shape
+    yaml = (out / "map.yaml").read_text()
+    assert "image: map.pgm" in yaml and "resolution: 0.035000" in yaml and "negate: 0" in yaml
+    # Known cells are dark (occupied) or light (free); unknown ones mid-grey.
+    assert np.count_nonzero(pgm < 50) > 0 and np.count_nonzero(pgm > 200) > 0
+    assert np.count_nonzero(pgm == 128) > pgm.size / 4
+
+
+def test_without_localization_nothing_is_corrected(short_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "odo"
+    assert main(["slam", str(short_log), "--out", str(out), "--no-localization"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["accepted_registrations"] == 0
+    assert metrics["ate_rmse_mm"] == pytest.approx(metrics["odometry_ate_rmse_mm"])
+
+
+def test_bad_parameters_and_files_are_reported(short_log: Path, tmp_path: Path, capsys) -> None:
+    assert main(["slam", str(short_log), "--out", str(tmp_path), "--cell-mm", "0"]) == 2
+    assert "cell_mm" in capsys.readouterr().err
+    assert main(["slam", str(short_log), "--out", str(tmp_path), "--maturity", "0"]) == 2
+    assert "maturity" in capsys.readouterr().err
+    missing = tmp_path / "missing.jsonl"
+    assert main(["slam", str(missing), "--out", str(tmp_path)]) == 2
+    assert "missing.jsonl" in capsys.readouterr().err
+
+
+def test_a_log_without_truth_still_maps(tmp_path: Path) -> None:
+    path = tmp_path / "real.jsonl"
+    with LogWriter(path, make_header(AMIGO_SH)) as writer:
+        for i in range(40):
+            writer.write(0.25 * (i + 1), (10.0 * i, 0.0, 0.0), [600.0 - 10 * i] * 8)
+    out = tmp_path / "map"
+    assert main(["slam", str(path), "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "ate_rmse_mm" not in metrics and "map_score" not in metrics
+    assert metrics["sweeps"] == len(read_log(path)) == 40

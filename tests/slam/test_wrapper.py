@@ -1,0 +1,151 @@
+"""SlamObservation and Explore-v0: Gymnasium's and SB3's checkers, the map patch, the info keys."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from amigo_env.envs.core import AmigoEnv
+from slam.localization import LocalizationConfig
+from slam.wrapper import ExploreReward, SlamObservation, make_explore_env
+
+
+def _env(**kwargs) -> SlamObservation:
+    return SlamObservation(AmigoEnv("wander", world="room1", seed=3), **kwargs)
+
+
+def test_passes_gymnasium_check_env() -> None:
+    env = _env(patch_cells=16, full_map=True, full_map_mm=2000.0)
+    try:
+        check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_passes_stable_baselines3_check_env() -> None:
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = _env(patch_cells=40)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            sb3_check_env(env, warn=True)
+    finally:
+        env.close()
+
+
+def test_observation_keys_info_and_localization_error() -> None:
+    env = _env(patch_cells=32)
+    try:
+        observation, info = env.reset(seed=5)
+        assert set(observation) == {"obs", "map", "pose"}
+        assert observation["map"].shape == (1, 32, 32) and observation["map"].dtype == np.uint8
+        assert np.all(observation["map"] == 128)  # nothing known yet
+        assert observation["pose"][:2].tolist() == [0.0, 0.0]
+        assert info["slam_error_mm"] == pytest.approx(0.0, abs=1e-6)
+        known = []
+        for _ in range(300):
+            observation, _, terminated, truncated, info = env.step(np.array([0.15, 0.1]))
+            known.append(info["map_known_cells"])
+            if terminated or truncated:
+                break
+        assert known[-1] > 0 and info["slam_registrations"] > 0
+        assert np.all(np.diff(known) >= 0)
+        assert sum(info_key in info for info_key in ("slam_error_mm", "odometry_error_mm")) == 2
+        assert info["slam_error_mm"] >= 0 and info["slam_heading_error_deg"] >= 0
+        assert info["map_occupied_cells"] > 0
+        # The patch shows what the map knows around the robot.
+        assert np.count_nonzero(observation["map"] != 128) > 0
+        assert env.observation_space.contains(observation)
+    finally:
+        env.close()
+
+
+def test_patch_is_egocentric() -> None:
+    env = _env(patch_cells=9, localization=LocalizationConfig(enabled=False))
+    try:
+        env.reset(seed=1)
+        grid = env.grid
+        # An occupied cell two cells ahead of a robot at the origin facing +y.
+        ix, iy = grid.cell_of(np.array([0.0]), np.array([70.0]))
+        grid.fuse_probability(ix, iy, np.array([0.99]))
+        from amigo_env.state import Pose
+
+        patch = env.patch(Pose(0.0, 0.0, 90.0))
+        assert patch[2, 4] < 10  # row 0 is ahead, the centre is the robot
+        assert np.count_nonzero(patch < 10) == 1
+        patch = env.patch(Pose(0.0, 0.0, 0.0))  # facing +x: the cell is to the left
+        assert patch[4, 2] < 10
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"patch_cells": 4}, "patch_cells"),
+        ({"full_map_mm": 10.0}, "full_map_mm"),
+        ({"cell_mm": 0.0}, "cell_mm"),
+        ({"pose_range_m": -1.0}, "pose_range_m"),
+    ],
+)
+def test_bad_arguments_raise(kwargs, name) -> None:
+    inner = AmigoEnv("wander", world="room1", seed=3)
+    try:
+        with pytest.raises(ValueError, match=name):
+            SlamObservation(inner, **kwargs)
+    finally:
+        inner.close()
+
+
+def test_explore_rewards_new_cells() -> None:
+    env = make_explore_env(world="room1", seed=2, patch_cells=16)
+    try:
+        assert isinstance(env, ExploreReward)
+        env.reset(seed=2)
+        total, cells = 0.0, 0
+        for _ in range(200):
+            _, reward, terminated, truncated, info = env.step(np.array([0.4, 0.4]))
+            total += reward
+            cells += info["map_new_cells"]
+            assert reward == pytest.approx(sum(info["reward_terms"].values()))
+            if terminated or truncated:
+                break
+        assert cells > 0
+        assert total == pytest.approx(0.01 * cells + sum_collisions(info), abs=20.0)
+    finally:
+        env.close()
+
+
+def sum_collisions(info) -> float:
+    return -10.0 * info["collisions"]
+
+
+def test_explore_is_registered() -> None:
+    import amigo_env  # noqa: F401  (registers the ids)
+
+    env = gym.make("amigo_env/Explore-v0", world="room1", patch_cells=16)
+    try:
+        observation, _ = env.reset(seed=0)
+        assert observation["map"].shape == (1, 16, 16)
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_ppo_trains_with_multi_input_policy() -> None:
+    from stable_baselines3 import PPO
+
+    env = make_explore_env(world="room1", seed=4, patch_cells=40)
+    try:
+        model = PPO("MultiInputPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0)
+        model.learn(total_timesteps=256)
+        observation, _ = env.reset(seed=1)
+        action, _ = model.predict(observation, deterministic=True)
+        assert env.action_space.contains(action)
+    finally:
+        env.close()
