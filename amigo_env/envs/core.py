@@ -1,0 +1,470 @@
+"""``AmigoEnv``: one Gymnasium environment class behind every task and every backend."""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.error import ResetNeeded
+from numpy.typing import ArrayLike
+
+from amigo_env.config import EnvConfig, resolve_config
+from amigo_env.envs.tasks import Feature, Task, Transition, make_task
+from amigo_env.errors import ConfigError
+from amigo_env.models import RobotModel
+from amigo_env.state import Pose, RobotState
+from backends import Backend, backend_class
+from backends.commands import Command, enable, rot_vel, stop, vel, vel2
+
+log = logging.getLogger(__name__)
+
+ACTION_MODES = ("wheels", "velocity")
+"""``wheels``: (left, right) wheel speeds; ``velocity``: (translation, rotation)."""
+
+_BACKEND_CONFIG_KEYS = ("model", "world", "port", "clock", "physics_hz")
+"""Config keys handed to a backend's constructor when it takes them."""
+
+
+def check_action_mode(mode: str) -> None:
+    """Raise ``ConfigError`` unless ``mode`` is one of ``ACTION_MODES``."""
+    if mode not in ACTION_MODES:
+        raise ConfigError(f"unknown action_mode {mode!r}; valid modes: {list(ACTION_MODES)}")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How an env's normalised actions and observations map to robot units.
+
+    Hand-written agents use it to turn wheel speeds or velocities into actions and to read the
+    sonar ranges out of an observation.
+
+    Attributes:
+        model: the robot.
+        action_mode: ``wheels`` or ``velocity`` (see ``AmigoEnv``).
+    """
+
+    model: RobotModel
+    action_mode: str
+
+    def __post_init__(self) -> None:
+        check_action_mode(self.action_mode)
+
+    def commands(self, action: tuple[float, float]) -> tuple[Command, ...]:
+        """The motion commands of a clipped action in [-1, 1]^2."""
+        a, b = action
+        if self.action_mode == "wheels":
+            return (vel2(a * self.model.vel_max, b * self.model.vel_max),)
+        return vel(a * self.model.vel_max), rot_vel(b * self.model.rot_vel_max)
+
+    def wheels_to_action(self, left: ArrayLike, right: ArrayLike) -> np.ndarray:
+        """Actions (..., 2) for wheel speeds (mm/s), clipped to the action box."""
+        left_mm, right_mm = np.asarray(left, dtype=np.float64), np.asarray(right, dtype=np.float64)
+        model = self.model
+        if self.action_mode == "wheels":
+            action = np.stack([left_mm, right_mm], axis=-1) / model.vel_max
+        else:
+            speed = (left_mm + right_mm) / 2.0
+            turn = np.degrees((right_mm - left_mm) / model.wheel_base)
+            action = np.stack([speed / model.vel_max, turn / model.rot_vel_max], axis=-1)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def velocity_to_action(self, speed: ArrayLike, turn: ArrayLike) -> np.ndarray:
+        """Actions (..., 2) for translation (mm/s) and rotation (deg/s), clipped to the box."""
+        speed_mm, turn_deg = np.asarray(speed, dtype=np.float64), np.asarray(turn, dtype=np.float64)
+        model = self.model
+        if self.action_mode == "velocity":
+            action = np.stack([speed_mm / model.vel_max, turn_deg / model.rot_vel_max], axis=-1)
+            return np.clip(action, -1.0, 1.0).astype(np.float32)
+        half = np.radians(turn_deg) * model.wheel_base / 2.0
+        return self.wheels_to_action(speed_mm - half, speed_mm + half)
+
+    def sonar_mm(self, observation: np.ndarray) -> np.ndarray:
+        """The sonar ranges (mm) in an observation (..., n) or a batch of them."""
+        count = self.model.sonar_count
+        return np.asarray(observation)[..., :count].astype(np.float64) * self.model.sonar_max_range
+
+
+def common_features(model: RobotModel) -> list[Feature]:
+    """The observation entries every task starts with."""
+    sonar = [
+        Feature(f"sonar_{i}", "mm", f"range / {model.sonar_max_range:g}", 0.0, 1.0)
+        for i in range(model.sonar_count)
+    ]
+    wheels = [
+        Feature(f"{side}_wheel_speed", "mm/s", f"/ {model.vel_max:g}, clipped", -1.0, 1.0)
+        for side in ("left", "right")
+    ]
+    stalls = [
+        Feature(f"{side}_stalled", "flag", "1 when the motor is stalled", 0.0, 1.0)
+        for side in ("left", "right")
+    ]
+    return sonar + wheels + stalls
+
+
+def _world_of(backend: Backend) -> Any | None:
+    """The simulator's ``World`` behind a sim backend (walls for rendering, free space for
+    goals), or None for backends without one (a real robot)."""
+    return getattr(getattr(backend, "sim", None), "world", None)
+
+
+RenderLayer = Callable[[Any, Any], None]
+"""``layer(surface, view)`` draws onto the pygame ``surface``; ``view`` maps mm to pixels."""
+
+
+class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
+    """An ARIA robot (AmigoBot by default) on any backend, doing one task.
+
+    ## Description
+
+    The robot of the thesis's experiments drives through a room: simulated (``backend="sim"``,
+    a pymunk world with the full sonar and odometry model) or real (``backend="aria"``, the ARCOS
+    protocol). The task decides the reward: ``wander`` (``amigo_env/Wander-v0``: drive as far and
+    as smoothly as possible without hitting anything, the thesis's avoid-obstacle behaviour as a
+    learning problem) or ``goalnav`` (``amigo_env/GoalNav-v0``: reach a goal given in the robot's
+    odometry frame, using sonar and odometry). One step is ``control_period`` robot cycles of
+    100 ms; the simulator's physics runs at ``physics_hz`` independently.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``, scaled to the model's working maxima (``vel_max`` 750 mm/s,
+    ``rot_vel_max`` 200 deg/s for the AmigoBot). Actions outside the box are clipped; NaN or
+    infinite actions raise ``ValueError`` and never reach a motor.
+
+    | Index | ``action_mode="wheels"`` (default) | ``action_mode="velocity"``          |
+    |-------|------------------------------------|-------------------------------------|
+    | 0     | left wheel speed, x ``vel_max``    | translation speed, x ``vel_max``    |
+    | 1     | right wheel speed, x ``vel_max``   | rotation speed (CCW), x ``rot_vel_max`` |
+
+    The firmware ramps the wheels to the commanded speeds with the model's accelerations, as the
+    real robot does.
+
+    ## Observation Space
+
+    ``Box(low, high, (n,), float32)``; for the AmigoBot (8 sonars) ``n`` is 12 for ``wander`` and
+    15 for ``goalnav``. ``env.unwrapped.features`` lists every entry.
+
+    | Index   | Entry                      | Unit | Scaling                              | Bounds  |
+    |---------|----------------------------|------|--------------------------------------|---------|
+    | 0-7     | sonar range, ARIA's order  | mm   | range / 5000 (no echo reads 1)       | [0, 1]  |
+    | 8, 9    | left, right wheel speed    | mm/s | / ``vel_max``, clipped               | [-1, 1] |
+    | 10, 11  | left, right motor stalled  | flag | 1 when stalled                       | {0, 1}  |
+    | 12      | goal distance (goalnav)    | mm   | / ``goal_max_mm``, clipped           | [0, 1]  |
+    | 13, 14  | goal bearing (goalnav)     | rad  | sin, cos of the bearing from heading | [-1, 1] |
+
+    Everything comes from the robot itself (odometry, sonar, stall flags), so a policy trained in
+    the simulator runs on the real robot unchanged.
+
+    ## Rewards
+
+    Sums of named terms, each reported in ``info["reward_terms"]`` (``v_max``/``w_max`` the
+    model's working maxima, ``dt`` the step time):
+
+    - ``wander``: ``progress = forward_mm / (v_max dt)`` (reversing costs),
+      ``turning = -0.1 |turn_deg| / (w_max dt)``, ``collision = -10`` in a step where a motor
+      stalls. Driving straight at full speed earns 1 per step.
+    - ``goalnav``: ``progress = (d_before - d_after) / (v_max dt)`` towards the goal,
+      ``turning = -0.05 |turn_deg| / (w_max dt)``, ``collision = -10``, ``success = +10``.
+
+    Weights are task options (``task_options={"collision_penalty": 20}``).
+
+    ## Starting State
+
+    The robot is stopped, its odometry at (0, 0, 0). In the simulator it starts at a random free
+    pose drawn from the episode's seed (``random_start``, default on for the simulator), or at
+    ``reset(options={"pose": Pose(...)})``; a real robot starts where it stands. The goal of
+    ``goalnav`` is drawn 0.5-3 m away in any direction (only where the robot fits, when the world
+    is known).
+
+    ## Episode End
+
+    Terminated when a motor stalls (a collision; ``terminate_on_collision``) or, for ``goalnav``,
+    when the odometry distance to the goal is within 200 mm. Truncated by the registration's time
+    limit: 1000 steps (100 s) for ``Wander-v0``, 600 steps (60 s) for ``GoalNav-v0``.
+
+    ## Arguments
+
+    ``gymnasium.make("amigo_env/Wander-v0", **kwargs)`` with:
+
+    - ``task``: ``wander`` or ``goalnav`` (set by the registration); ``task_options``: the task's
+      reward weights and ranges (see ``amigo_env.envs.tasks``).
+    - ``render_mode``: ``None``, ``"rgb_array"`` (headless) or ``"human"`` (a pygame window).
+    - ``action_mode``: ``"wheels"`` or ``"velocity"``.
+    - ``seed``: seed for the first ``reset()`` that is called without one.
+    - deployment settings (see ``amigo_env.config``; each also from ``AMIGO_<KEY>`` variables
+      or a TOML file, explicit arguments first): ``backend`` (``sim``, ``aria``), ``port``
+      (``tcp://192.168.1.11:8101``), ``world`` (``room1``, ``room2``, ``box``, ``random``, a
+      map file), ``model`` (``amigo-sh``, ``p3dx-sh``), ``clock``, ``physics_hz``,
+      ``control_period`` (robot cycles per step), ``random_start``, ``backend_options``,
+      ``config_file``.
+    - ``render_size``: side of the rendered image (pixels).
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012  (Gymnasium's name)
+
+    def __init__(
+        self,
+        task: str = "wander",
+        render_mode: str | None = None,
+        *,
+        task_options: dict[str, Any] | None = None,
+        action_mode: str = "wheels",
+        seed: int | None = None,
+        backend: str | None = None,
+        port: str | None = None,
+        world: str | None = None,
+        model: str | None = None,
+        clock: str | None = None,
+        physics_hz: float | None = None,
+        control_period: int | None = None,
+        random_start: bool | None = None,
+        backend_options: dict[str, Any] | None = None,
+        config_file: str | None = None,
+        render_size: int = 600,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}"
+            )
+        if not (isinstance(render_size, int) and render_size >= 64):
+            raise ValueError(f"render_size must be an integer >= 64 pixels, got {render_size!r}")
+        self.config: EnvConfig = resolve_config(
+            {
+                "backend": backend,
+                "port": port,
+                "world": world,
+                "model": model,
+                "clock": clock,
+                "physics_hz": physics_hz,
+                "control_period": control_period,
+                "random_start": random_start,
+                "backend_options": backend_options,
+            },
+            config_file=config_file,
+        )
+        check_action_mode(action_mode)
+        self.task: Task = make_task(task, task_options)
+        self.render_mode = render_mode
+        self.render_size = render_size
+        self._first_seed = seed
+        self.render_layers: list[RenderLayer] = []
+        self._renderer: Any | None = None
+        self._state: RobotState | None = None
+        self._closed = False
+        # The backend opens the link (a real robot connects) but commands nothing until reset.
+        self.backend = self._make_backend(self.config, seed)
+        self.model = self.backend.model
+        self.layout = Layout(self.model, action_mode)
+        self.world = _world_of(self.backend)
+        self.random_start = (
+            self.config.random_start
+            if self.config.random_start is not None
+            else not self.backend.nondeterministic
+        )
+        self.features: list[Feature] = common_features(self.model) + self.task.features(self.model)
+        self._low = np.array([f.low for f in self.features], dtype=np.float32)
+        self._high = np.array([f.high for f in self.features], dtype=np.float32)
+        self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.dt = self.config.control_period * self.model.sip_cycle
+        self._reset_episode_stats()
+
+    @staticmethod
+    def _make_backend(config: EnvConfig, seed: int | None) -> Backend:
+        """Build the configured backend, passing the config keys its constructor takes."""
+        cls = backend_class(config.backend)
+        accepted = inspect.signature(cls).parameters
+        options: dict[str, Any] = {
+            key: getattr(config, key)
+            for key in _BACKEND_CONFIG_KEYS
+            if key in accepted and getattr(config, key) is not None
+        }
+        if "seed" in accepted and seed is not None:
+            options["seed"] = seed
+        options.update(config.backend_options)
+        missing = [
+            name
+            for name, parameter in accepted.items()
+            if parameter.default is inspect.Parameter.empty
+            and parameter.kind in (parameter.POSITIONAL_OR_KEYWORD, parameter.KEYWORD_ONLY)
+            and name not in options
+        ]
+        if missing:
+            names = ", ".join(f"{name} (AMIGO_{name.upper()})" for name in missing)
+            raise ConfigError(f"the {config.backend!r} backend needs {names}")
+        return cls(**options)
+
+    # ----------------------------------------------------------------- Gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Stop the robot, start a new episode and return its first observation."""
+        if seed is None and self._first_seed is not None:
+            seed = self._first_seed
+        self._first_seed = None
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if self.random_start and "pose" not in options:
+            options.setdefault("random_pose", True)
+        backend_seed = int(self.np_random.integers(2**31 - 1))
+        state = self.backend.reset(seed=backend_seed, options=options)
+        if not state.motors_enabled:
+            self.backend.command(enable(True))
+        self.task.reset(self.np_random, state, self.model, self.world)
+        self._state = state
+        self._reset_episode_stats()
+        self._record_path(state)
+        observation = self._observe(state)
+        info = self._info(state, {}, collided=False)
+        if self.render_mode == "human":
+            self.render()
+        return observation, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Drive with ``action`` for ``control_period`` robot cycles."""
+        if self._state is None:
+            raise ResetNeeded("call reset() before step()")
+        clipped = self._check_action(action)
+        for cmd in self.layout.commands(clipped):
+            self.backend.command(cmd)
+        before = self._state
+        collided = False
+        state = before
+        for _ in range(self.config.control_period):
+            state = self.backend.next_cycle()
+            if state.stalled:
+                collided = True
+                self._stalled_cycles += 1
+            self._record_path(state)
+        self._state = state
+        self._collisions += int(collided)
+        transition = Transition(before, state, self.dt, collided, self.model)
+        terms, terminated = self.task.evaluate(transition)
+        if terminated:
+            # The episode is over: do not leave the robot driving until the next reset.
+            self.backend.command(stop())
+        reward = float(sum(terms.values()))
+        observation = self._observe(state)
+        info = self._info(state, terms, collided)
+        if self.render_mode == "human":
+            self.render()
+        return observation, reward, terminated, False, info
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """Draw the world, the robot, its sonar cones and paths (and any ``render_layers``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            from amigo_env.envs.render import Renderer
+
+            # A human window shows robot time at its real pace: one frame per step.
+            self._renderer = Renderer(
+                self.render_size, human=self.render_mode == "human", fps=1.0 / self.dt
+            )
+        return self._renderer.draw(self)
+
+    def close(self) -> None:
+        """Stop the robot, release the backend and any window; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._state = None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.backend.close()
+
+    # ----------------------------------------------------------------- helpers
+    def _check_action(self, action: np.ndarray) -> tuple[float, float]:
+        values = np.asarray(action)
+        if values.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {values.shape}: {action!r}")
+        a, b = (float(v) for v in values.tolist())
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise ValueError(f"action must be finite, got {[a, b]}")
+        return min(max(a, -1.0), 1.0), min(max(b, -1.0), 1.0)
+
+    def _observe(self, state: RobotState) -> np.ndarray:
+        model = self.model
+        n = model.sonar_count
+        values = np.empty(len(self.features), dtype=np.float32)
+        np.multiply(state.sonar, 1.0 / model.sonar_max_range, out=values[:n], casting="same_kind")
+        values[n : n + 4] = (
+            state.left_vel / model.vel_max,
+            state.right_vel / model.vel_max,
+            float(state.left_stalled),
+            float(state.right_stalled),
+        )
+        values[n + 4 :] = self.task.observe(state, model)
+        # Elementwise bounds (measured speeds can overshoot the working maximum a little).
+        np.maximum(values, self._low, out=values)
+        np.minimum(values, self._high, out=values)
+        return values
+
+    def _reset_episode_stats(self) -> None:
+        self._collisions = 0
+        self._stalled_cycles = 0
+        self._distance_mm = 0.0
+        self._true_distance_mm = 0.0
+        self.odometry_path: list[Pose] = []
+        self.true_path: list[Pose] = []
+
+    def _record_path(self, state: RobotState) -> None:
+        if self.odometry_path:
+            self._distance_mm += state.pose.distance_to(self.odometry_path[-1])
+        self.odometry_path.append(state.pose)
+        if state.true_pose is not None:
+            if self.true_path:
+                self._true_distance_mm += state.true_pose.distance_to(self.true_path[-1])
+            self.true_path.append(state.true_pose)
+
+    def _info(self, state: RobotState, terms: dict[str, float], collided: bool) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "reward_terms": dict(terms),
+            "odometry_pose": state.pose,
+            "true_pose": state.true_pose,
+            "sonar_mm": np.array(state.sonar, dtype=np.float64),
+            "collided": collided,
+            "collisions": self._collisions,
+            "stalled_cycles": self._stalled_cycles,
+            "distance_mm": self._distance_mm,
+            "robot_time": state.time,
+        }
+        if state.true_pose is not None:
+            info["true_distance_mm"] = self._true_distance_mm
+        info.update(self.task.info(state))
+        return info
+
+    @property
+    def collisions(self) -> int:
+        """Steps with a collision in this episode."""
+        return self._collisions
+
+    @property
+    def distance_mm(self) -> float:
+        """Distance travelled in this episode, by odometry (mm)."""
+        return self._distance_mm
+
+    @property
+    def state(self) -> RobotState | None:
+        """The latest robot state (None before ``reset``)."""
+        return self._state
+
+    def __del__(self) -> None:
+        # A forgotten env must still stop a real robot.
+        if not getattr(self, "_closed", True) and hasattr(self, "backend"):
+            try:
+                self.backend.close()
+            except Exception:  # never raise from a finaliser
+                log.debug("error closing a garbage-collected env", exc_info=True)

@@ -1,0 +1,89 @@
+"""The env on the protocol backend: a simulated robot served over real loopback TCP."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import gymnasium
+import numpy as np
+import pytest
+
+import amigo_env  # noqa: F401  (registers the environments)
+from amigo_env.errors import ConfigError
+from backends.aria.server import RobotServer
+from backends.sim.backend import SimWorld
+
+
+@pytest.fixture
+def served() -> Iterator[tuple[SimWorld, RobotServer]]:
+    world = SimWorld("box", seed=1, clock="realtime")
+    try:
+        robot = world.add_robot("amigo-sh", keepalive=False)
+        server = RobotServer(robot, "127.0.0.1", 0)
+    except BaseException:
+        world.close()
+        raise
+    yield world, server
+    server.close()
+    world.close()
+
+
+def true_pose(world: SimWorld):
+    return world.robots[0].state.true_pose
+
+
+def test_wander_real_drives_the_served_robot(served) -> None:
+    world, server = served
+    assert gymnasium.spec("amigo_env/WanderReal-v0").nondeterministic
+    env = gymnasium.make(
+        "amigo_env/WanderReal-v0", port=server.url, render_mode="rgb_array", render_size=128
+    )
+    try:
+        start = true_pose(world)
+        time.sleep(0.3)
+        assert true_pose(world) == start  # connected, but no motion before reset
+        obs, info = env.reset(seed=0)
+        assert env.observation_space.contains(obs)
+        assert info["true_pose"] is None  # a real robot does not know where it is
+        for _ in range(8):
+            obs, _reward, terminated, _truncated, info = env.step(np.array([0.4, 0.4]))
+            assert env.observation_space.contains(obs)
+        assert not terminated
+        assert info["odometry_pose"].x > 30.0
+        assert true_pose(world).distance_to(start) > 30.0
+        assert set(info["reward_terms"]) == {"progress", "turning", "collision"}
+        # Without a known world the view follows the odometry path.
+        frame = env.render()
+        assert frame.shape == (128, 128, 3) and frame.std() > 0
+    finally:
+        env.close()
+        env.close()
+    # Closing stopped the robot: it ramps down with its deceleration (300 mm/s^2).
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        stopped = world.robots[0].state
+        if (stopped.left_vel, stopped.right_vel) == (0.0, 0.0):
+            break
+        time.sleep(0.1)
+    assert (stopped.left_vel, stopped.right_vel) == (0.0, 0.0)
+
+
+def test_environment_variables_switch_the_sim_id_to_the_robot(served, monkeypatch) -> None:
+    _, server = served
+    monkeypatch.setenv("AMIGO_BACKEND", "aria")
+    monkeypatch.setenv("AMIGO_PORT", server.url)
+    env = gymnasium.make("amigo_env/Wander-v0")
+    try:
+        assert env.unwrapped.backend.name == "aria"
+        assert env.unwrapped.world is None and not env.unwrapped.random_start
+        env.reset()
+        env.step(np.zeros(2))
+    finally:
+        env.close()
+
+
+def test_robot_without_port_is_a_config_error(monkeypatch) -> None:
+    monkeypatch.delenv("AMIGO_PORT", raising=False)
+    with pytest.raises(ConfigError, match="AMIGO_PORT"):
+        gymnasium.make("amigo_env/WanderReal-v0")
