@@ -77,9 +77,10 @@ class Backend(abc.ABC):
         """Send one motion command (see ``backends.commands``); speeds above the current maxima are
         clamped by the firmware, as on the robot."""
         self._check_open()
-        for value in cmd.args:
-            if abs(value) > PROTOCOL_LIMIT:
-                raise ValueError(f"{cmd.op.name} argument {value} is beyond +-{PROTOCOL_LIMIT:.0f}")
+        if cmd.args and max(map(abs, cmd.args)) > PROTOCOL_LIMIT:
+            raise ValueError(
+                f"{cmd.op.name} arguments {cmd.args} are beyond +-{PROTOCOL_LIMIT:.0f}"
+            )
         self._check_limit(cmd)
         if cmd.op is Op.HEAD and self._rebase is not None:
             origin, raw_at_origin = self._rebase
@@ -139,18 +140,15 @@ class Backend(abc.ABC):
             raise BackendClosed(f"the {self.name} backend is closed (called after disconnect)")
 
     def _check_limit(self, cmd: Command) -> None:
-        model = self.model
-        limits = {
-            Op.SETV: model.top_vel,
-            Op.SETRV: model.top_rot_vel,
-        }
-        top = limits.get(cmd.op)
-        if top is not None and cmd.arg > top:
-            raise ValueError(
-                f"{cmd.op.name} {cmd.arg:g} exceeds the {model.name} absolute maximum {top:g}"
-            )
-        if cmd.op in (Op.SETA, Op.SETRA) and cmd.arg == 0:
-            raise ValueError(f"{cmd.op.name} takes a non-zero acceleration, got 0")
+        op = cmd.op
+        if op is Op.SETV or op is Op.SETRV:
+            top = self.model.top_vel if op is Op.SETV else self.model.top_rot_vel
+            if cmd.arg > top:
+                raise ValueError(
+                    f"{op.name} {cmd.arg:g} exceeds the {self.model.name} absolute maximum {top:g}"
+                )
+        elif (op is Op.SETA or op is Op.SETRA) and cmd.arg == 0:
+            raise ValueError(f"{op.name} takes a non-zero acceleration, got 0")
 
     def _user_frame(self, state: RobotState) -> RobotState:
         if self._rebase is None:

@@ -53,6 +53,9 @@ ARITY: dict[Op, int] = {
 }
 """Number of arguments each command takes (VEL2 takes left and right wheel speeds)."""
 
+_SWITCHES = frozenset({Op.ENABLE, Op.SONAR})
+_SPEED_LIMITS = frozenset({Op.SETV, Op.SETRV})
+
 
 @dataclass(frozen=True, slots=True)
 class Command:
@@ -66,18 +69,20 @@ class Command:
     args: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        op = Op(self.op)
-        object.__setattr__(self, "op", op)
-        args = tuple(float(a) for a in self.args)
+        # Built on every control step, so the common case (an Op and floats) stays cheap.
+        op = self.op
+        if op.__class__ is not Op:
+            op = Op(op)
+            object.__setattr__(self, "op", op)
+        args = tuple(map(float, self.args))
         object.__setattr__(self, "args", args)
         if len(args) != ARITY[op]:
             raise ValueError(f"{op.name} takes {ARITY[op]} argument(s), got {len(args)}: {args}")
-        for value in args:
-            if not math.isfinite(value):
-                raise ValueError(f"{op.name} argument must be finite, got {value}")
-        if op in (Op.ENABLE, Op.SONAR) and args[0] not in (0.0, 1.0):
+        if not all(map(math.isfinite, args)):
+            raise ValueError(f"{op.name} arguments must be finite, got {args}")
+        if op in _SWITCHES and args[0] not in (0.0, 1.0):
             raise ValueError(f"{op.name} takes 0 or 1, got {args[0]}")
-        if op in (Op.SETV, Op.SETRV) and args[0] < 0:
+        if op in _SPEED_LIMITS and args[0] < 0:
             raise ValueError(f"{op.name} takes a non-negative speed limit, got {args[0]}")
 
     @property
