@@ -26,9 +26,13 @@ from agents.evaluate import (
     env_kwargs,
     run_episodes,
 )
+from agents.rllib import add_arguments as rllib_arguments
 from amigo_env.errors import NotAvailableError
 
-HELP = "train a stable-baselines3 agent (PPO by default) on an environment"
+HELP = "train a stable-baselines3 agent (PPO by default) on an environment, or PPO on Ray RLlib"
+
+VEC_KINDS = ("batched", "dummy", "subproc")
+"""How ``--num-envs`` envs run (see ``make_vec_env``)."""
 
 log = logging.getLogger(__name__)
 
@@ -55,12 +59,29 @@ def make_env(env_id: str, kwargs: dict[str, Any], worker: bool = False) -> Any:
     return Monitor(gymnasium.make(env_id, **kwargs))
 
 
+def default_vec(env_id: str, num_envs: int) -> str:
+    """How ``num_envs`` envs run by default: ``dummy`` for one, ``batched`` for several of an
+    env with a batched simulator (``vector_entry_point``), else ``subproc``."""
+    import gymnasium
+
+    if num_envs == 1:
+        return "dummy"
+    # A "module:id" names the module that registers the id.
+    spec = gymnasium.spec(env_id.rpartition(":")[2])
+    return "batched" if spec.vector_entry_point is not None else "subproc"
+
+
 def make_vec_env(env_id: str, kwargs: dict[str, Any], num_envs: int, vec: str) -> Any:
-    """``num_envs`` copies of the env in one process (``dummy``) or one process each
-    (``subproc``)."""
+    """``num_envs`` copies of the env: all robots in one batched simulator (``batched``), or
+    separate envs in one process (``dummy``) or one process each (``subproc``)."""
     from functools import partial
 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    if vec == "batched":
+        from agents.sb3_vec import make_sb3_vec_env
+
+        return make_sb3_vec_env(env_id, num_envs, **kwargs)
 
     worker = vec == "subproc"
     fns: list[Callable[[], Any]] = [
@@ -105,7 +126,7 @@ def train(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     kwargs = dict(env_kwargs or {})
-    vec = vec or ("subproc" if num_envs > 1 else "dummy")
+    vec = vec or default_vec(env_id, num_envs)
     metrics: dict[str, Any] = {
         "env_id": env_id,
         "algo": algo,
@@ -200,12 +221,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=100_000, help="env steps to train for")
     parser.add_argument("--out", default="runs/train", help="output directory")
     parser.add_argument("--seed", type=int, default=0, help="random seed")
-    parser.add_argument("--num-envs", type=int, default=1, help="parallel envs (default 1)")
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        default=1,
+        help="parallel envs (default 1); with --engine rllib, robots per env runner",
+    )
     parser.add_argument(
         "--vec",
-        choices=("dummy", "subproc"),
-        help="run the envs in this process or one process each (default: subproc when > 1)",
+        choices=VEC_KINDS,
+        help="batched: all robots in one batched simulator (default when > 1 for simulator "
+        "ids); dummy: separate envs in this process; subproc: one process each",
     )
+    parser.add_argument(
+        "--engine",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="stable-baselines3 (default) or Ray RLlib PPO (the scale extra; docs/scale.md)",
+    )
+    rllib_arguments(parser)
     parser.add_argument(
         "--eval-every", type=int, default=10_000, help="evaluate every N steps (0: only at the end)"
     )
@@ -214,6 +248,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.engine == "rllib":
+        from agents.rllib import run as run_rllib
+
+        return run_rllib(args, env_kwargs(args))
     try:
         metrics = train(
             args.env,

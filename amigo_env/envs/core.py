@@ -334,25 +334,14 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
         """Drive with ``action`` for ``control_period`` robot cycles."""
         if self._state is None:
             raise ResetNeeded("call reset() before step()")
-        clipped = self._check_action(action)
-        for cmd in self.layout.commands(clipped):
-            self.backend.command(cmd)
         before = self._state
+        self._send_action(self._check_action(action))
         collided = False
         state = before
         for _ in range(self.config.control_period):
             state = self.backend.next_cycle()
-            if state.stalled:
-                collided = True
-                self._stalled_cycles += 1
-            self._record_path(state)
-        self._state = state
-        self._collisions += int(collided)
-        transition = Transition(before, state, self.dt, collided, self.model)
-        terms, terminated = self.task.evaluate(transition)
-        if terminated:
-            # The episode is over: do not leave the robot driving until the next reset.
-            self.backend.command(stop())
+            collided = self._count_cycle(state) or collided
+        terms, terminated = self._finish_step(before, state, collided)
         reward = float(sum(terms.values()))
         observation = self._observe(state)
         info = self._info(state, terms, collided)
@@ -386,6 +375,34 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
         self.backend.close()
 
     # ----------------------------------------------------------------- helpers
+    # ``step`` in three parts, which the batched vector env (``amigo_env.envs.vector``) calls
+    # for many envs around one batched simulator cycle.
+    def _send_action(self, clipped: tuple[float, float]) -> None:
+        """Command the motion of a checked, clipped action."""
+        for cmd in self.layout.commands(clipped):
+            self.backend.command(cmd)
+
+    def _count_cycle(self, state: RobotState) -> bool:
+        """Book one robot cycle of the step (stall count, paths); True if a motor stalled."""
+        if state.stalled:
+            self._stalled_cycles += 1
+        self._record_path(state)
+        return state.stalled
+
+    def _finish_step(
+        self, before: RobotState, state: RobotState, collided: bool
+    ) -> tuple[dict[str, float], bool]:
+        """End the step at ``state``: the task's reward terms and whether it terminated."""
+        self._state = state
+        self._collisions += int(collided)
+        terms, terminated = self.task.evaluate(
+            Transition(before, state, self.dt, collided, self.model)
+        )
+        if terminated:
+            # The episode is over: do not leave the robot driving until the next reset.
+            self.backend.command(stop())
+        return terms, terminated
+
     def _check_action(self, action: np.ndarray) -> tuple[float, float]:
         values = np.asarray(action)
         if values.shape != (2,):

@@ -1,0 +1,308 @@
+"""``AmigoVectorEnv``: N simulated robots as one native ``gymnasium.vector.VectorEnv``.
+
+``gymnasium.make_vec("amigo_env/Wander-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+builds it (and likewise for every simulator task). Each sub-env is a full ``AmigoEnv`` (same task
+logic, observation layout, seeding, render) whose robot is alone in its own copy of the world;
+the walls and their ray-cast index are built once and shared. A step advances all robots
+together through ``backends.sim.batch.BatchSim``, which casts the sonars of every robot in one
+batched call, and checks, clips and applies the whole action batch at once.
+
+Sub-env ``i`` produces exactly (bit for bit) the observations, rewards, terminations and
+truncations that ``gymnasium.make(id)`` reset with the same seed produces: ``reset(seed=s)`` seeds
+sub-env ``i`` with ``s + i``, as ``SyncVectorEnv`` does.
+
+Autoreset (``gymnasium.vector.AutoresetMode``, chosen with ``autoreset_mode=``):
+
+- ``NEXT_STEP`` (default, as ``SyncVectorEnv``): the step after a sub-env ended resets it and
+  returns its first observation with reward 0; the action for that row is ignored.
+- ``SAME_STEP``: an ending sub-env is reset in the same step; its last observation and info go
+  into ``info["final_obs"]`` and ``info["final_info"]`` (masked by ``info["_final_obs"]``).
+- ``DISABLED``: ended sub-envs must be reset with ``reset(options={"reset_mask": mask})``.
+
+``info`` holds per-row arrays (Gymnasium's vector layout: ``info[key]`` with a boolean
+``info["_" + key]`` mask): ``reward_terms`` (a dict of arrays) and ``collided``. With
+``full_info=True`` it holds every key of the single env's ``info`` instead, exactly as
+``SyncVectorEnv`` gathers them (slower: one dict per robot per step).
+"""
+
+from __future__ import annotations
+
+from typing import Any, cast
+
+import numpy as np
+from gymnasium.error import ResetNeeded
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from amigo_env.envs.core import AmigoEnv
+from amigo_env.errors import ConfigError
+from backends.sim.backend import SimBackend
+from backends.sim.batch import BatchSim
+
+
+class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """N independent simulated robots doing one task, stepped together.
+
+    Args:
+        num_envs: number of robots (>= 1).
+        task: the task of every sub-env (``wander``, ``goalnav``).
+        render_mode: ``None`` or ``"rgb_array"``; ``render()`` draws every sub-env,
+            ``render_env(i)`` one of them.
+        max_episode_steps: time limit of each sub-env's episodes (the registration's);
+            ``None`` for none.
+        autoreset_mode: ``AutoresetMode`` (or its value); see the module docstring.
+        full_info: gather each sub-env's whole ``info`` (as ``SyncVectorEnv``) instead of the
+            per-row arrays.
+        **kwargs: ``AmigoEnv`` arguments (``world``, ``model``, ``task_options``,
+            ``action_mode``, ``control_period``, ...), the same for every sub-env. The backend
+            must be the lock-step simulator.
+
+    Raises:
+        ValueError: ``num_envs`` is not an integer >= 1, or a bad ``render_mode``.
+        ConfigError: the configured backend is not the lock-step simulator.
+    """
+
+    metadata = {  # noqa: RUF012  (Gymnasium's name)
+        "render_modes": ["rgb_array"],
+        "render_fps": 10,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int,
+        task: str = "wander",
+        render_mode: str | None = None,
+        *,
+        max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        full_info: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        self.envs: list[AmigoEnv] = []
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r} for the vector env; "
+                f"valid: {self.metadata['render_modes']}"
+            )
+        if max_episode_steps is not None and not (
+            isinstance(max_episode_steps, int) and max_episode_steps >= 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
+            )
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            valid = [mode.value for mode in AutoresetMode]
+            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; valid: {valid}") from None
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.max_episode_steps = max_episode_steps
+        self.full_info = full_info
+        try:
+            first = AmigoEnv(task, render_mode, **kwargs)
+            self.envs.append(first)
+            backend = first.backend
+            if not isinstance(backend, SimBackend) or backend.sim.clock != "lockstep":
+                clock = backend.sim.clock if isinstance(backend, SimBackend) else None
+                raise ConfigError(
+                    "the vector env runs the lock-step simulator only, got backend "
+                    f"{first.config.backend!r} with clock {clock!r}; use "
+                    "gymnasium.make_vec(..., vectorization_mode='sync') for other backends"
+                )
+            # Every robot gets its own world around the same walls (and the same index).
+            shared = {**(kwargs.pop("backend_options", None) or {}), "world": first.world}
+            for _ in range(num_envs - 1):
+                self.envs.append(AmigoEnv(task, render_mode, backend_options=shared, **kwargs))
+            self.batch = BatchSim([cast(SimBackend, env.backend) for env in self.envs])
+        except BaseException:
+            self.close()
+            raise
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.control_period = first.config.control_period
+        self._elapsed = [0] * num_envs  # steps into each sub-env's episode
+        self._ended = np.zeros(num_envs, dtype=bool)  # ended and not yet reset
+        self._started = False
+        self._observations = np.zeros((num_envs, len(first.features)), dtype=np.float32)
+
+    # ----------------------------------------------------------------- Gymnasium API
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-env (or those of ``options["reset_mask"]``).
+
+        ``seed``: ``None``, an int ``s`` (sub-env ``i`` gets ``s + i``) or one seed per sub-env.
+        Other ``options`` go to every sub-env's ``reset`` (``pose``, ``random_pose``).
+        """
+        self._check_open()
+        n = self.num_envs
+        if seed is None or isinstance(seed, int):
+            seeds = [None if seed is None else seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"reset needs {n} seeds (one per sub-env), got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            rows = np.arange(n)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape ({n},), got "
+                    f"{mask.dtype} {mask.shape}"
+                )
+            rows = np.flatnonzero(mask)
+        infos: dict[str, Any] = {}
+        for i in rows.tolist():
+            self._observations[i], info = self._reset_row(i, seeds[i], options)
+            if self.full_info:
+                infos = self._add_info(infos, info, i)
+        self._started = True
+        return self._observations.copy(), infos
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every robot with its row of ``actions`` ``(num_envs, 2)``."""
+        self._check_open()
+        if not self._started:
+            raise ResetNeeded("call reset() before step()")
+        clipped = self._check_actions(actions)
+        n = self.num_envs
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        infos: dict[str, Any] = {}
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            rows = np.flatnonzero(~self._ended)
+            for i in np.flatnonzero(self._ended).tolist():
+                self._observations[i], info = self._reset_row(i, None, {})
+                if self.full_info:
+                    infos = self._add_info(infos, info, i)
+        else:
+            if self.autoreset_mode is AutoresetMode.DISABLED and self._ended.any():
+                row = int(np.flatnonzero(self._ended)[0])
+                raise ConfigError(
+                    f"sub-env {row} ended; with autoreset disabled reset it first "
+                    "(reset(options={'reset_mask': mask}))"
+                )
+            rows = np.arange(n)
+
+        envs = self.envs
+        rows_list: list[int] = rows.tolist()
+        actions_list = clipped.tolist()
+        befores = []
+        for i in rows_list:
+            env = envs[i]
+            assert env._state is not None  # reset before the first step
+            befores.append(env._state)
+            env._send_action(actions_list[i])
+        collided = [False] * n
+        states = list(befores)
+        for _ in range(self.control_period):
+            self.batch.step_cycle(rows_list)
+            for k, i in enumerate(rows_list):
+                state = states[k] = envs[i].backend.read()
+                collided[i] = envs[i]._count_cycle(state) or collided[i]
+
+        terms_rows: dict[str, np.ndarray] = {}
+        limit = self.max_episode_steps
+        elapsed = self._elapsed
+        for k, i in enumerate(rows_list):
+            env, state = envs[i], states[k]
+            terms, ended = env._finish_step(befores[k], state, collided[i])
+            for name, value in terms.items():
+                column = terms_rows.get(name)
+                if column is None:
+                    column = terms_rows[name] = np.zeros(n)
+                column[i] = value
+            rewards[i] = float(sum(terms.values()))
+            terminated[i] = ended
+            elapsed[i] += 1
+            truncated[i] = limit is not None and elapsed[i] >= limit
+            self._observations[i] = env._observe(state)
+            if self.full_info:
+                infos = self._add_info(infos, env._info(state, terms, collided[i]), i)
+        stepped = np.zeros(n, dtype=bool)
+        stepped[rows] = True
+        if not self.full_info:
+            infos["reward_terms"] = terms_rows
+            infos["_reward_terms"] = stepped
+            infos["collided"] = np.array(collided)
+            infos["_collided"] = stepped
+        self._ended = terminated | truncated
+
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and self._ended.any():
+            ending = self._ended.copy()
+            final_obs = np.zeros_like(self._observations)
+            final_info: dict[str, Any] = {}
+            for i in np.flatnonzero(ending).tolist():
+                final_obs[i] = self._observations[i]
+                if self.full_info:
+                    env = envs[i]
+                    last = env._info(env._state, {}, False)  # type: ignore[arg-type]
+                    final_info = self._add_info(final_info, last, i)
+                self._observations[i], _ = self._reset_row(i, None, {})
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = ending
+            infos["final_info"] = final_info
+            infos["_final_info"] = ending
+        return self._observations.copy(), rewards, terminated, truncated, infos
+
+    def render(self) -> tuple[Any, ...] | None:
+        """RGB frames of every sub-env (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        return tuple(self.render_env(i) for i in range(self.num_envs))
+
+    def render_env(self, index: int) -> np.ndarray:
+        """The RGB frame of sub-env ``index`` (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            raise ConfigError("render_env() needs render_mode='rgb_array'")
+        if not (isinstance(index, int | np.integer) and 0 <= index < self.num_envs):
+            raise ValueError(f"index must be in [0, {self.num_envs}), got {index!r}")
+        frame = self.envs[index].render()
+        assert frame is not None
+        return frame
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Stop every robot and release every sub-env; safe to call twice."""
+        for env in self.envs:
+            env.close()
+
+    # ----------------------------------------------------------------- helpers
+    def _check_open(self) -> None:
+        if self.closed:
+            raise ConfigError("the vector env is closed")
+
+    def _reset_row(
+        self, i: int, seed: int | None, options: dict[str, Any]
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        observation, info = self.envs[i].reset(seed=seed, options=options)
+        self._elapsed[i] = 0
+        self._ended[i] = False
+        return observation, info
+
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The action batch as float64, clipped to the box; ValueError naming a bad row."""
+        values = np.asarray(actions, dtype=np.float64)
+        shape = (self.num_envs, 2)
+        if values.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {values.shape}")
+        finite = np.isfinite(values).all(axis=1)
+        if not finite.all():
+            row = int(np.flatnonzero(~finite)[0])
+            raise ValueError(f"actions row {row} must be finite, got {values[row].tolist()}")
+        return np.clip(values, -1.0, 1.0)
