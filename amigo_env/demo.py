@@ -12,6 +12,11 @@ import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from amigo_env.state import Pose, RobotState
+    from backends.sim.worlds import World
 
 HELP = "drive a simulated AmigoBot with the thesis's Braitenberg and avoid programs; plot the paths"
 
@@ -61,16 +66,15 @@ def run_demo(
     avoid_minutes: float = 3.0,
     velocity: float = 150.0,
     odometry_noise: str = "default",
-) -> tuple[DemoResult, object]:
+) -> tuple[DemoResult, World]:
     """Run both behaviours in lock-step and return what was measured, with the world used."""
     from agents.behaviours import braitenberg
     from amigo_env.robot import Robot
     from amigo_env.state import normalize_deg
 
     with Robot("sim", world=world, model=model, seed=seed, odometry=odometry_noise) as robot:
-        sim_world = robot.backend.sim.world  # type: ignore[attr-defined]
-        start = robot.get_true_pose()
-        assert start is not None  # the simulator always knows the truth
+        sim_world: World = robot.backend.sim.world  # type: ignore[attr-defined]
+        start = _true_pose(robot.snapshot())
         true_path: list[tuple[float, float]] = []
         odometry_path: list[tuple[float, float]] = []
         stall_cycles = 0
@@ -78,8 +82,8 @@ def run_demo(
         def record() -> None:
             nonlocal stall_cycles
             state = robot.snapshot()
-            assert state.true_pose is not None
-            true_path.append((state.true_pose.x, state.true_pose.y))
+            true_pose = _true_pose(state)
+            true_path.append((true_pose.x, true_pose.y))
             believed = start.compose(state.pose)  # odometry frame -> world frame
             odometry_path.append((believed.x, believed.y))
             stall_cycles += state.stalled
@@ -117,7 +121,7 @@ def run_demo(
         robot.stop()
 
         final = robot.snapshot()
-        assert final.true_pose is not None
+        final_true = _true_pose(final)
         believed = start.compose(final.pose)
         distance = sum(math.dist(a, b) for a, b in itertools.pairwise(true_path))
         result = DemoResult(
@@ -128,13 +132,19 @@ def run_demo(
             avoid_seconds=avoid_seconds,
             distance_mm=distance,
             stall_cycles=stall_cycles,
-            final_position_error_mm=believed.distance_to(final.true_pose),
-            final_heading_error_deg=abs(normalize_deg(believed.th - final.true_pose.th)),
+            final_position_error_mm=believed.distance_to(final_true),
+            final_heading_error_deg=abs(normalize_deg(believed.th - final_true.th)),
         )
     return result, sim_world
 
 
-def plot_paths(result: DemoResult, world: object, out: Path) -> Path:
+def _true_pose(state: RobotState) -> Pose:
+    if state.true_pose is None:
+        raise RuntimeError("the simulator did not report the true pose")
+    return state.true_pose
+
+
+def plot_paths(result: DemoResult, world: World, out: Path) -> Path:
     """Write the world, the true path and the odometry path to ``out`` (PNG)."""
     import matplotlib
 
@@ -143,11 +153,9 @@ def plot_paths(result: DemoResult, world: object, out: Path) -> Path:
     import numpy as np
     from matplotlib.collections import LineCollection
 
-    segments = np.asarray(world.geometry.segments)  # type: ignore[attr-defined]
+    walls_m = list(np.asarray(world.geometry.segments).reshape(-1, 2, 2) / 1000.0)
     fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
-    ax.add_collection(
-        LineCollection(segments.reshape(-1, 2, 2) / 1000.0, colors="black", linewidths=1.5)
-    )
+    ax.add_collection(LineCollection(walls_m, colors="black", linewidths=1.5))
     true_xy = np.asarray(result.true_path) / 1000.0
     odo_xy = np.asarray(result.odometry_path) / 1000.0
     ax.plot(true_xy[:, 0], true_xy[:, 1], color="tab:green", lw=1.2, label="true path")
@@ -158,7 +166,7 @@ def plot_paths(result: DemoResult, world: object, out: Path) -> Path:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(
-        f"{world.name}: {result.distance_mm / 1000:.1f} m driven, "  # type: ignore[attr-defined]
+        f"{world.name}: {result.distance_mm / 1000:.1f} m driven, "
         f"odometry off by {result.final_position_error_mm:.0f} mm"
     )
     ax.legend(loc="upper right", fontsize=8)
