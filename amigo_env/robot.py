@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.behaviours import Avoid
 from amigo_env.errors import BackendClosed, ConnectionFailed
 from amigo_env.state import Pose, RobotState
 from backends import commands as cmd
@@ -285,6 +284,8 @@ class Robot:
         """Start the built-in avoid-obstacle behaviour: constant ``velocity`` (mm/s) plus two
         avoid-front actions, as the thesis used. A direct motion command (``set_vel``, ``move``,
         ``stop``, ...) overrides it until ``clear_direct_motion()``."""
+        from agents.behaviours import Avoid  # agents imports amigo_env: import late
+
         behaviour = Avoid(self.model, velocity=velocity, turn_rate=min(40.0, self._abs_max_rot_vel))
 
         def avoid_step(state: RobotState) -> tuple[cmd.Command, ...]:
