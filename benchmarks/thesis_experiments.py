@@ -46,7 +46,17 @@ DOCS = ROOT / "docs"
 FIGURES = DOCS / "figures"
 INTEL = ROOT.parent / "shared" / "data" / "intel-corrected.log.gz"
 
-THESIS = LocalizationConfig(maturity=45, score="sum", min_overlap=0, grow_every_mm=None)
+THESIS = LocalizationConfig(
+    maturity=45,
+    score="sum",
+    min_overlap=0,
+    grow_every_mm=None,
+    min_readings=0,
+    max_gap_sweeps=None,
+    reference_delay=0,
+    temperature=0.0,
+    drift_prior_mm=None,
+)
 """Appendix C's continuous localization (with ``beta = 7`` in the sensor model)."""
 OURS = LocalizationConfig()
 ODOMETRY = LocalizationConfig(enabled=False)
@@ -67,7 +77,12 @@ VARIANTS = [
     Variant("ours, mean belief difference", dataclasses.replace(OURS, score="mean")),
     Variant("ours, no overlap guard", dataclasses.replace(OURS, min_overlap=0)),
     Variant("ours, fixed search", dataclasses.replace(OURS, grow_every_mm=None)),
-    Variant("ours, maturity 45", dataclasses.replace(OURS, maturity=45)),
+    Variant("ours, no reference delay", dataclasses.replace(OURS, reference_delay=0)),
+    Variant("ours, best candidate only", dataclasses.replace(OURS, temperature=0.0)),
+    Variant("ours, no drift learning", dataclasses.replace(OURS, drift_prior_mm=None)),
+    Variant("ours, no gap split", dataclasses.replace(OURS, max_gap_sweeps=None, min_readings=0)),
+    # The smallest registered map keeps its share of the maturity (60 of 180).
+    Variant("ours, maturity 45", dataclasses.replace(OURS, maturity=45, min_readings=15)),
     Variant("ours, beta 7 deg", OURS, 7.0),
 ]
 SEED_VARIANTS = (
@@ -75,6 +90,7 @@ SEED_VARIANTS = (
     "thesis (Appendix C)",
     "ours (defaults)",
     "ours, mean belief difference",
+    "ours, no drift learning",
 )
 """Mapped again on recordings with further seeds, to show how much one run's figures vary."""
 EXTRA_SEEDS = (11, 12)
@@ -219,7 +235,7 @@ def figure_open_area(log: Log, runs: dict[str, MappingResult], path: Path) -> No
         r = runs[name]
         bottom.plot(r.times / 60, r.position_errors(), lw=0.8, label=name)
     refused = [
-        reg for reg in runs["ours (defaults)"].registrations if not reg.accepted and reg.readings
+        reg for reg in runs["ours (defaults)"].registrations if not reg.accepted and reg.candidates
     ]
     if refused:
         # Mark where the guard refused to correct, at the anchor's time.
@@ -355,8 +371,13 @@ def write_report(args, logs, results, search, ratios, seconds) -> None:
         "- Ours: maturity 180, label score (share of confidently known cells whose "
         "occupied/free label disagrees), at least 40 common cells before anything is "
         "corrected, the search growing by a cell and a degree per 1.5 m travelled without a "
-        "registration (up to +-3 cells x +-6 deg), half-angle 15 deg. Rows 'ours, ...' undo "
-        "one of these changes each.",
+        "registration (up to +-3 cells x +-6 deg), half-angle 15 deg; registration against "
+        "the long-term map without the last 3 short-term maps (reference delay), the "
+        "correction as the score-weighted mean of the candidates (temperature 0.01), the "
+        "odometry's systematic heading drift learned from the corrections (prior distance "
+        "5 m), and short-term maps closed early after 20 sweeps (5 s) without an in-range "
+        "reading (registered only from 60 readings on). Rows 'ours, ...' undo one of these "
+        "changes each (`slam.localization.LocalizationConfig` explains each).",
         "",
     ]
     for name, runs in results.items():
@@ -454,7 +475,7 @@ def discussion(results, search, ratios) -> list[str]:
         guard = m(room, "ours, no overlap guard")
         registrations = results[room]["ours (defaults)"].registrations
         # The first short-term map has nothing to register against: not counted.
-        refused = sum(not r.accepted and r.readings > 0 for r in registrations[1:])
+        refused = sum(not r.accepted and r.candidates > 0 for r in registrations[1:])
         median = float(np.median(ratios[room]["ours (defaults)"]))
         out.append(
             f"- {room}: maturity 45 instead of 180 gives an ATE of {young['ate_rmse_mm']:.0f} mm "
@@ -463,10 +484,28 @@ def discussion(results, search, ratios) -> list[str]:
             f"{guard['ate_rmse_mm']:.0f} mm). The median ratio over seeds, {median:.2f}, "
             f"{'meets' if median < 0.5 else 'misses'} the target of well under 0.5."
         )
+        undone = ", ".join(
+            f"{name.removeprefix('ours, ')} {m(room, name)['ate_rmse_mm']:.0f} mm"
+            for name in (
+                "ours, no reference delay",
+                "ours, best candidate only",
+                "ours, no drift learning",
+                "ours, no gap split",
+            )
+        )
+        out.append(
+            f"- {room}: ATE with one of the newer changes undone (defaults "
+            f"{ours['ate_rmse_mm']:.0f} mm): {undone}; median ratio over seeds without drift "
+            f"learning {np.median(ratios[room]['ours, no drift learning']):.2f}."
+        )
     out += [
         "- The open-area problem (section 5.7) is the figure above: room2's open centre gives "
-        "long stretches with few in-range readings, short-term maps then span long paths, and "
-        "the heading error accumulated inside one of them cannot be searched away.",
+        "long stretches with few in-range readings. A short-term map spanning such a gap joins "
+        "readings from both sides with the heading error accumulated in between, which no "
+        "rigid correction fits: ours closes the short-term map at the gap instead. Worse, "
+        "registered against the whole long-term map, a short-term map mostly meets the one "
+        "before it, so registration chains short-term maps and the map turns with the robot "
+        "(even from perfect odometry); the reference delay removes that.",
         "- We do not know the thesis's errors (it reports maps, not numbers), and our sonar and "
         "odometry are simulated, so differences are of setting as much as of method. Rows that "
         "undo one change each often differ from the defaults by less than the spread between "

@@ -4,8 +4,9 @@ long-term map.
 Sweeps are fused into a short-term map until it is mature (a number of in-range readings, not an
 age: section 5.7). The pose generator proposes corrections around the believed pose; each is scored
 by the absolute difference between the short-term map, moved by the correction, and the long-term
-map over the cells both know. The best correction is applied to the pose from then on, and the
-short-term map is fused into the long-term map at the corrected poses.
+map over the cells both know. The correction (the candidates' score-weighted mean) is applied to
+the pose from then on, and the short-term map is fused into the long-term map at the corrected
+poses.
 
 Where this differs from the thesis, and why:
 
@@ -24,6 +25,23 @@ Where this differs from the thesis, and why:
   since the last accepted registration (the "ideal pose generator" of section 5.8): odometry error
   grows with distance, so a long short-term map, or one after skipped registrations, needs a wider
   search. ``grow_every_mm=None`` keeps the thesis's fixed search.
+- Registration compares the short-term map with the long-term map *without the newest
+  short-term maps* (``reference_delay``). Consecutive short-term maps overlap, so against the
+  whole map a short-term map mostly meets the one just before it: registration then only chains
+  short-term maps like scan matching, its errors add up, and the map turns with the robot (even
+  from perfect odometry: docs/experiments.md). Against older evidence it corrects towards what
+  was mapped before.
+- The correction is the score-weighted mean of the candidates (``temperature``), not the best
+  one alone: where several candidates match about equally well (a weak, ambiguous match, as in
+  open areas or along a single wall) the pose moves little, and corrections finer than the
+  pose generator's steps become possible.
+- The odometry's systematic heading drift is learned from the heading corrections so far and
+  applied between registrations (``drift_prior_mm``): a wheel-diameter mismatch turns every
+  straight path at a steady rate per distance, which registration otherwise corrects only after
+  the fact and in whole steps.
+- A short-term map is closed early by a gap of ``max_gap_sweeps`` sweeps without an in-range
+  reading, and registered only with at least ``min_readings`` readings: in the open centre of a
+  room (section 5.7) a map would otherwise join readings from both sides of the gap.
 - The short-term map is registered as a rigid set of cells rotated about the first pose of the
   short-term map (all candidates at once, as array operations), and fused into the long-term map by
   applying the sensor model again at the corrected poses instead of resampling a rotated grid.
@@ -63,6 +81,27 @@ class LocalizationConfig:
         grow_every_mm: widen the search by one cell and one step per this distance travelled since
             the last accepted registration (mm); None for the thesis's fixed search.
         max_search_cells / max_search_deg: the widest search growth may reach.
+        min_readings: a short-term map closed early by a gap with fewer in-range readings (and
+            fewer than ``maturity``) is fused without being registered: too little to register.
+        max_gap_sweeps: close the short-term map early after this many sweeps in a row without
+            an in-range reading (None: only maturity closes it). In an open area a short-term map
+            would otherwise join readings from both sides of the gap with the heading error
+            accumulated in between, and no rigid correction fits both.
+        reference_delay: register against the long-term map without the last this many
+            short-term maps. Consecutive short-term maps overlap; registered against the latest
+            one, registration only chains them (scan matching) and the map turns with the robot
+            (with perfect odometry room2 drifted to an ATE of 534 mm; with 3, 70 mm). 0 registers
+            against the whole map (the thesis).
+        temperature: the correction is the mean of the candidates weighted by
+            ``exp(-(score - best) / temperature)`` (a posterior mean) rather than the best one
+            alone: candidates within the score's noise of the best share the vote, so an
+            ambiguous match moves the pose little, and corrections finer than a cell or a
+            degree become possible. 0 takes the best candidate (the thesis).
+        drift_prior_mm: learn the odometry's systematic heading drift (a wheel-diameter mismatch
+            turns a straight path at a steady rate per distance): between registrations the
+            heading is corrected by ``(sum of heading corrections) / (distance + drift_prior_mm)``
+            per mm travelled. The prior distance keeps the rate near zero until enough
+            corrections agree. None for no learning (the thesis).
         enabled: False maps with odometry alone (the baseline of figure 5.4).
     """
 
@@ -75,12 +114,17 @@ class LocalizationConfig:
     grow_every_mm: float | None = 1500.0
     max_search_cells: int = 3
     max_search_deg: float = 6.0
+    min_readings: int = 60
+    max_gap_sweeps: int | None = 20
+    reference_delay: int = 3
+    temperature: float = 0.01
+    drift_prior_mm: float | None = 5000.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.maturity, int) and self.maturity >= 1):
             raise ValueError(f"maturity must be an integer >= 1, got {self.maturity!r}")
-        for name in ("search_cells", "max_search_cells", "min_overlap"):
+        for name in ("search_cells", "max_search_cells", "min_overlap", "min_readings"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
@@ -93,6 +137,20 @@ class LocalizationConfig:
             raise ValueError(f"score must be one of {SCORES}, got {self.score!r}")
         if self.grow_every_mm is not None:
             check_positive(self.grow_every_mm, "grow_every_mm")
+        if not (isinstance(self.reference_delay, int) and self.reference_delay >= 0):
+            raise ValueError(
+                f"reference_delay must be an integer >= 0, got {self.reference_delay!r}"
+            )
+        if self.max_gap_sweeps is not None and not (
+            isinstance(self.max_gap_sweeps, int) and self.max_gap_sweeps >= 1
+        ):
+            raise ValueError(
+                f"max_gap_sweeps must be an integer >= 1 or None, got {self.max_gap_sweeps!r}"
+            )
+        if not (math.isfinite(self.temperature) and self.temperature >= 0):
+            raise ValueError(f"temperature must be a number >= 0, got {self.temperature!r}")
+        if self.drift_prior_mm is not None:
+            check_positive(self.drift_prior_mm, "drift_prior_mm")
 
     def search_space(self, travelled_mm: float) -> tuple[int, float]:
         """``(cells, degrees)`` to search after travelling ``travelled_mm`` unregistered."""
@@ -204,6 +262,24 @@ def register(
     return best, int(overlap[best]), scores
 
 
+def soft_correction(candidates: np.ndarray, scores: np.ndarray, temperature: float) -> np.ndarray:
+    """The candidates' mean weighted by ``exp(-(score - best) / temperature)``.
+
+    Args:
+        candidates: (k, 3) corrections.
+        scores: (k,) their scores, lower is better, inf for candidates not to consider (at
+            least one finite).
+        temperature: score difference that divides a candidate's weight by e; 0 returns the
+            best candidate.
+    """
+    best = int(np.argmin(scores))
+    if temperature == 0:
+        return candidates[best].copy()
+    ok = np.isfinite(scores)
+    weights = np.exp(-(scores[ok] - scores[best]) / temperature)
+    return (weights[:, None] * candidates[ok]).sum(axis=0) / weights.sum()
+
+
 @dataclass
 class ContinuousLocalizer:
     """Builds the long-term map from sweeps and corrects the odometry as it goes.
@@ -239,11 +315,19 @@ class ContinuousLocalizer:
         x, y, th = (float(v) for v in self.initial_correction)
         self._rot = th
         self._shift = np.array([x, y])
-        self._odom: list[np.ndarray] = []
         self._ranges: list[np.ndarray] = []
         self._readings = 0
+        self._gap = 0  # sweeps in a row without an in-range reading
         self._last_odom: np.ndarray | None = None
         self._travelled = 0.0
+        self._distance = 0.0  # travelled in all (mm), for the drift rate
+        self._heading_corrected = 0.0  # every heading correction applied (deg)
+        self._poses: list[np.ndarray] = []  # map-frame poses of the pending sweeps
+        # The map registration compares against: the long-term map without the newest
+        # `reference_delay` short-term maps, whose evidence waits in `_recent`.
+        self._reference = OccupancyGrid(self.sensor.cell_mm)
+        self._reference.fuse_grid(self.long_term)
+        self._recent: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.fused_poses: list[np.ndarray] = []
         """Per sweep, the map-frame pose it was fused into the long-term map at."""
 
@@ -261,56 +345,76 @@ class ContinuousLocalizer:
         self._shift = anchor + rot @ (self._shift - anchor) + correction[:2]
         self._rot = (self._rot + correction[2] + 180.0) % 360.0 - 180.0
 
+    @property
+    def drift_deg_per_mm(self) -> float:
+        """The learned heading drift of the odometry (deg per mm; 0 without learning)."""
+        if self.config.drift_prior_mm is None or not self.config.enabled:
+            return 0.0
+        return self._heading_corrected / (self._distance + self.config.drift_prior_mm)
+
     # -- sweeps ---------------------------------------------------------------------------------
 
     @property
     def pending_sweeps(self) -> int:
         """Sweeps waiting in the current short-term map."""
-        return len(self._odom)
+        return len(self._poses)
 
     def add_sweep(self, odometry: np.ndarray, ranges: np.ndarray) -> Registration | None:
-        """Add one sweep; register and fuse the short-term map once it is mature.
+        """Add one sweep; register and fuse the short-term map once it is mature (or a gap ends it).
 
         Args:
             odometry: the odometry pose ``(x mm, y mm, th deg)`` of the sweep.
             ranges: one range per transducer (mm).
 
         Returns:
-            The registration, when this sweep made the short-term map mature.
+            The registration, when this sweep closed the short-term map.
         """
         odometry = np.asarray(odometry, dtype=np.float64)
         ranges = np.asarray(ranges, dtype=np.float64)
         if self._last_odom is not None:
-            self._travelled += math.hypot(*(odometry[:2] - self._last_odom[:2]))
+            step = math.hypot(*(odometry[:2] - self._last_odom[:2]))
+            self._travelled += step
+            turn = self.drift_deg_per_mm * step
+            if turn:
+                # The learned drift, turning about where the robot is now.
+                self._compose(np.array([0.0, 0.0, turn]), self.estimate(odometry)[0, :2])
+                self._heading_corrected += turn
+            self._distance += step
         self._last_odom = odometry
-        self._odom.append(odometry)
+        self._poses.append(self.estimate(odometry)[0])
         self._ranges.append(ranges)
-        self._readings += int(np.count_nonzero(self.sensor.in_range(ranges)))
+        new = int(np.count_nonzero(self.sensor.in_range(ranges)))
+        self._readings += new
+        self._gap = 0 if new else self._gap + 1
         if self._readings >= self.config.maturity:
+            return self.flush()
+        gap = self.config.max_gap_sweeps
+        if gap is not None and self._gap >= gap and self._readings:
             return self.flush()
         return None
 
     def flush(self) -> Registration | None:
         """Register and fuse the current short-term map now, mature or not."""
-        if not self._odom:
+        if not self._poses:
             return None
-        odom = np.array(self._odom)
         ranges = np.array(self._ranges)
         readings = self._readings
-        self._odom, self._ranges, self._readings = [], [], 0
-        poses = self.estimate(odom)
+        poses = np.array(self._poses)
+        self._ranges, self._readings, self._poses = [], 0, []
         anchor = poses[0, :2].copy()
         correction = np.zeros(3)
         accepted, overlap, n_candidates = False, 0, 0
-        if self.config.enabled and readings:
+        # A mature map is always registered; `min_readings` holds back maps a gap closed.
+        least = max(min(self.config.min_readings, self.config.maturity), 1)
+        if self.config.enabled and readings >= least:
             short_term = OccupancyGrid(self.sensor.cell_mm)
             short_term.fuse(*self.sensor.evidence(poses, ranges))
             cells, degrees = self.config.search_space(self._travelled)
             candidates = candidate_poses(cells, degrees, self.config.step_deg)
             n_candidates = len(candidates)
-            best, overlap, _ = register(
+            best, overlap, scores = register(
                 short_term,
-                self.long_term,
+                self._reference if self.config.reference_delay else self.long_term,
                 anchor,
                 candidates,
                 self.config.min_overlap,
@@ -318,11 +422,18 @@ class ContinuousLocalizer:
             )
             if best >= 0:
                 accepted = True
-                correction = candidates[best] * np.array([self.sensor.cell_mm] * 2 + [1.0])
+                chosen = soft_correction(candidates, scores, self.config.temperature)
+                correction = chosen * np.array([self.sensor.cell_mm] * 2 + [1.0])
                 self._compose(correction, anchor)
+                self._heading_corrected += correction[2]
                 poses = apply_correction(poses, correction, anchor)
                 self._travelled = 0.0
-        self.long_term.fuse(*self.sensor.evidence(poses, ranges))
+        evidence = self.sensor.evidence(poses, ranges)
+        self.long_term.fuse(*evidence)
+        if self.config.reference_delay:
+            self._recent.append(evidence)
+            if len(self._recent) > self.config.reference_delay:
+                self._reference.fuse(*self._recent.pop(0))
         self.fused_poses.extend(poses)
         result = Registration(correction, anchor, accepted, overlap, n_candidates, readings)
         self.registrations.append(result)

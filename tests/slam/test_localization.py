@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,7 @@ from slam.localization import (
     apply_correction,
     candidate_poses,
     register,
+    soft_correction,
 )
 from slam.log import Log
 from slam.mapping import start_transform
@@ -105,7 +108,8 @@ def test_too_little_overlap_corrects_nothing() -> None:
 
 def test_the_localizer_does_not_correct_without_overlap() -> None:
     sensor = SonarModel(np.array([[0.0, 0.0, 0.0]]))
-    localizer = ContinuousLocalizer(sensor, LocalizationConfig(maturity=5))
+    config = LocalizationConfig(maturity=5, min_readings=1, reference_delay=0)
+    localizer = ContinuousLocalizer(sensor, config)
     # Facing a wall 600 mm ahead, then driving far away to face a different wall.
     for x in range(5):
         localizer.add_sweep(np.array([x * 10.0, 0.0, 0.0]), np.array([600.0 - x * 10]))
@@ -119,7 +123,7 @@ def test_the_localizer_does_not_correct_without_overlap() -> None:
 
 def test_perfect_odometry_does_not_run_away(room1_log: Log) -> None:
     # Registration noise moves even a perfect estimate now and then (a cell or a degree, more
-    # where the short-term map sees little); the error must stay bounded.
+    # where the short-term map sees little); the error must stay small (about 40 mm here).
     log = room1_log
     localizer = ContinuousLocalizer(SonarModel(log.sonar_poses), LocalizationConfig())
     for pose, ranges in zip(_true_odometry(log), log.sonar, strict=True):
@@ -128,7 +132,7 @@ def test_perfect_odometry_does_not_run_away(room1_log: Log) -> None:
     start = np.array(start_transform(log))
     estimate = apply_correction(np.array(localizer.fused_poses), start, np.zeros(2))
     error = np.hypot(*(estimate[:, :2] - log.true_poses[:, :2]).T)
-    assert np.sqrt(np.mean(error**2)) < 250.0
+    assert np.sqrt(np.mean(error**2)) < 100.0
 
 
 @pytest.mark.parametrize(
@@ -141,8 +145,102 @@ def test_perfect_odometry_does_not_run_away(room1_log: Log) -> None:
         ({"score": "median"}, "score"),
         ({"grow_every_mm": 0.0}, "grow_every_mm"),
         ({"min_overlap": -3}, "min_overlap"),
+        ({"min_readings": -1}, "min_readings"),
+        ({"max_gap_sweeps": 0}, "max_gap_sweeps"),
+        ({"reference_delay": -1}, "reference_delay"),
+        ({"temperature": -0.1}, "temperature"),
+        ({"drift_prior_mm": 0.0}, "drift_prior_mm"),
     ],
 )
 def test_bad_parameters_raise_naming_them(kwargs, name) -> None:
     with pytest.raises(ValueError, match=name):
         LocalizationConfig(**kwargs)
+
+
+def test_soft_correction_weights_candidates_by_score() -> None:
+    candidates = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 2.0]])
+    scores = np.array([0.20, 0.10, np.inf])
+    # Temperature 0: the best candidate; the excluded (inf) one never counts.
+    assert soft_correction(candidates, scores, 0.0).tolist() == [1.0, 0.0, 0.0]
+    # Equal scores share the vote equally.
+    tie = soft_correction(candidates, np.array([0.1, 0.1, np.inf]), 0.01)
+    np.testing.assert_allclose(tie, [0.5, 0.0, 0.0])
+    # A clear winner (10 temperatures better) takes nearly all of it.
+    clear = soft_correction(candidates, scores, 0.01)
+    np.testing.assert_allclose(clear, [1.0, 0.0, 0.0], atol=1e-4)
+    assert 0.5 < soft_correction(candidates, scores, 0.1)[0] < 1.0
+
+
+def test_a_weak_match_in_an_open_area_barely_moves_the_pose() -> None:
+    # Open floor: the long-term map is free everywhere but for a few scattered specks; the
+    # short-term map sees free floor with specks of its own. No candidate fits clearly better,
+    # so the best one is an accident of noise; the weighted correction stays near zero.
+    rng = np.random.default_rng(3)
+    candidates = candidate_poses(1, 3.0, 1.0)
+    anchor = np.array([30 * 35.0, 30 * 35.0])
+    hard, soft = [], []
+    for _ in range(8):
+        long_term, short_term = OccupancyGrid(), OccupancyGrid()
+        for grid, area in ((long_term, 60), (short_term, 30)):
+            ix, iy = np.meshgrid(np.arange(15, 15 + area), np.arange(15, 15 + area))
+            grid.fuse_probability(ix, iy, np.full(ix.shape, 0.2))
+            specks = rng.integers(15, 15 + area, size=(2, area // 3))
+            grid.fuse_probability(specks[0], specks[1], np.full(specks.shape[1], 0.95))
+        best, _, scores = register(short_term, long_term, anchor, candidates, 40)
+        assert best >= 0
+        hard.append(np.abs(candidates[best]).sum())
+        soft.append(np.abs(soft_correction(candidates, scores, 0.01)).sum())
+    assert max(hard) >= 1.0  # the best candidate alone would move the pose
+    assert np.median(soft) < 0.5 * np.median(hard)
+
+
+def _wall_sweeps(localizer: ContinuousLocalizer, n: int, x0: float = 0.0) -> None:
+    """``n`` sweeps facing a wall 600 mm ahead, creeping forward 10 mm a sweep."""
+    for i in range(n):
+        localizer.add_sweep(np.array([x0 + i * 10.0, 0.0, 0.0]), np.array([600.0 - i * 10.0]))
+
+
+def test_registration_ignores_the_newest_short_term_maps() -> None:
+    sensor = SonarModel(np.array([[0.0, 0.0, 0.0]]))
+    for delay, registered in ((0, True), (1, False)):
+        config = LocalizationConfig(maturity=5, min_readings=1, reference_delay=delay)
+        localizer = ContinuousLocalizer(sensor, config)
+        _wall_sweeps(localizer, 10)
+        # The second short-term map overlaps only the first, which a delay of 1 leaves out.
+        assert len(localizer.registrations) == 2
+        assert localizer.registrations[1].accepted is registered
+        # Either way the long-term map holds both.
+        assert localizer.long_term.known_count() > 0
+
+
+def test_a_gap_without_echoes_closes_the_short_term_map() -> None:
+    sensor = SonarModel(np.array([[0.0, 0.0, 0.0]]))
+    config = LocalizationConfig(maturity=1000, max_gap_sweeps=3, min_readings=4)
+    localizer = ContinuousLocalizer(sensor, config)
+    _wall_sweeps(localizer, 5)
+    nothing = np.array([5000.0])  # out of range
+    assert localizer.add_sweep(np.array([50.0, 0.0, 0.0]), nothing) is None
+    assert localizer.add_sweep(np.array([60.0, 0.0, 0.0]), nothing) is None
+    closed = localizer.add_sweep(np.array([70.0, 0.0, 0.0]), nothing)
+    assert closed is not None and closed.readings == 5 and localizer.pending_sweeps == 0
+    # Too few readings to register: fused as it is.
+    _wall_sweeps(localizer, 2, x0=80.0)
+    for x in (100.0, 110.0, 120.0):
+        closed = localizer.add_sweep(np.array([x, 0.0, 0.0]), nothing)
+    assert closed is not None and closed.readings == 2 and closed.candidates == 0
+    assert not closed.accepted
+
+
+def test_the_systematic_heading_drift_is_learned(room1_log: Log) -> None:
+    # The recording's odometry curves at a steady rate (wheel mismatch); after mapping, the
+    # learned rate turns the estimate the same way the truth turns away from odometry.
+    log = room1_log
+    odometry = ContinuousLocalizer(SonarModel(log.sonar_poses)).estimate(log.poses)
+    distance = np.hypot(*np.diff(odometry[:, :2], axis=0).T).sum()
+    true_turn = np.unwrap(np.radians(log.true_poses[:, 2] - log.poses[:, 2]))
+    true_rate = math.degrees(true_turn[-1] - true_turn[0]) / distance
+    localizer = ContinuousLocalizer(SonarModel(log.sonar_poses), LocalizationConfig())
+    for pose, ranges in zip(log.poses, log.sonar, strict=True):
+        localizer.add_sweep(pose, ranges)
+    assert np.sign(localizer.drift_deg_per_mm) == np.sign(true_rate)
+    assert 0.5 < localizer.drift_deg_per_mm / true_rate < 2.0
