@@ -91,8 +91,12 @@ class Robot:
         self._abs_max_rot_vel = self.model.top_rot_vel
         self._trans_vel_max = self.model.vel_max
         self._rot_vel_max = self.model.rot_vel_max
-        self._backend.reset()
-        self._backend.command(cmd.enable(True))
+        try:
+            self._backend.reset()
+            self._backend.command(cmd.enable(True))
+        except BaseException:
+            self._finalizer()  # a robot that failed to start is stopped and released at once
+            raise
 
     # ------------------------------------------------------------------ lifetime
     def disconnect(self) -> None:
