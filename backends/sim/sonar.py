@@ -94,6 +94,9 @@ class SonarArray:
         )
         self._no_circles = np.zeros((0, 3))
         self._no_exclude = np.zeros(0, dtype=np.int64)
+        # Kernel scratch, reused: the kernel writes it before reading it and holds the GIL (it
+        # is compiled without ``nogil``), so no two measurements share it at once.
+        self._subset = np.empty(len(geometry.index[0]), dtype=np.int64)
 
     @property
     def count(self) -> int:
@@ -139,7 +142,11 @@ class SonarArray:
             if poses.ndim != 2 or poses.shape[1] != 3:
                 raise ValueError(f"poses must have shape (N, 3), got {poses.shape}")
         n_robots = len(poses)
-        circles = self._no_circles if circles is None else as_rows("circles", circles, 3)
+        if circles is None:
+            circles = near = in_cone = self._no_circles  # empty: nothing is written to them
+        else:
+            circles = as_rows("circles", circles, 3)
+            near, in_cone = np.empty_like(circles), np.empty_like(circles)
         if exclude is None:
             exclude = self._no_exclude
         else:
@@ -158,9 +165,9 @@ class SonarArray:
             noise,
             circles,
             exclude,
-            np.empty_like(circles),
-            np.empty_like(circles),
-            np.empty(len(table), dtype=np.int64),
+            near,
+            in_cone,
+            self._subset,
             self._mounts,
             self._dirs,
             self._params,
