@@ -274,6 +274,9 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
         self.features: list[Feature] = common_features(self.model) + self.task.features(self.model)
         self._low = np.array([f.low for f in self.features], dtype=np.float32)
         self._high = np.array([f.high for f in self.features], dtype=np.float32)
+        task_features = self.features[len(self.features) - len(self.task.features(self.model)) :]
+        self._task_low = [f.low for f in task_features]
+        self._task_high = [f.high for f in task_features]
         self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.dt = self.config.control_period * self.model.sip_cycle
@@ -414,20 +417,22 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _observe(self, state: RobotState) -> np.ndarray:
         model = self.model
-        n = model.sonar_count
-        values = np.empty(len(self.features), dtype=np.float32)
-        np.multiply(state.sonar, 1.0 / model.sonar_max_range, out=values[:n], casting="same_kind")
-        values[n : n + 4] = (
-            state.left_vel / model.vel_max,
-            state.right_vel / model.vel_max,
+        vel_max = model.vel_max
+        # Ranges are never negative; a real robot's can exceed the model's maximum.
+        values = np.minimum(state.sonar * (1.0 / model.sonar_max_range), 1.0).tolist()
+        values += (
+            min(max(state.left_vel / vel_max, -1.0), 1.0),
+            min(max(state.right_vel / vel_max, -1.0), 1.0),
             float(state.left_stalled),
             float(state.right_stalled),
         )
-        values[n + 4 :] = self.task.observe(state, model)
-        # Elementwise bounds (measured speeds can overshoot the working maximum a little).
-        np.maximum(values, self._low, out=values)
-        np.minimum(values, self._high, out=values)
-        return values
+        extra = self.task.observe(state, model)
+        if extra:
+            values += (
+                min(max(value, low), high)
+                for value, low, high in zip(extra, self._task_low, self._task_high, strict=True)
+            )
+        return np.array(values, dtype=np.float32)
 
     def _reset_episode_stats(self) -> None:
         self._collisions = 0

@@ -96,23 +96,24 @@ class SimRobot:
 
     def build_state(self) -> RobotState:
         odo, body, fw = self.odometry, self.body, self.firmware
-        x, y, th = body.pose
+        left_vel, right_vel = body.left_vel, body.right_vel
+        # Positional, in RobotState's field order: built every cycle, and keywords cost 60 % more.
         return RobotState(
-            time=self.world.time,
-            cycle=self.world.cycle,
-            pose=Pose(odo.x, odo.y, math.degrees(odo.th)),
-            left_vel=body.left_vel,
-            right_vel=body.right_vel,
-            vel=(body.left_vel + body.right_vel) / 2.0,
-            rot_vel=math.degrees((body.right_vel - body.left_vel) / self.model.wheel_base),
-            sonar=self.sonar,
-            left_stalled=body.left_stalled,
-            right_stalled=body.right_stalled,
-            motors_enabled=fw.motors_enabled,
-            move_done=fw.move_done,
-            heading_done=fw.heading_done,
-            battery=self.battery,
-            true_pose=Pose(x, y, math.degrees(th)),
+            self.world.time,
+            self.world.cycle,
+            Pose.from_radians(odo.x, odo.y, odo.th),
+            left_vel,
+            right_vel,
+            (left_vel + right_vel) / 2.0,
+            math.degrees((right_vel - left_vel) / self.model.wheel_base),
+            self.sonar,
+            body.left_stalled,
+            body.right_stalled,
+            fw.motors_enabled,
+            fw.move_done,
+            fw.heading_done,
+            self.battery,
+            Pose.from_radians(*body.pose),
         )
 
 
@@ -288,8 +289,8 @@ class SimWorld:
     def _place(self, robot: SimRobot, pose: Pose) -> None:
         """Put a robot at ``pose`` (world frame) with a fresh physics body.
 
-        Fresh bodies and joints carry no warm-started impulses, so a reset run repeats bit for bit;
-        a robot alone in its world also gets a fresh space (no cached wall contacts).
+        Fresh bodies and joints carry no warm-started impulses, and removing the old body drops
+        its cached wall contacts with it, so a reset run repeats bit for bit.
 
         Raises:
             PlacementError: the robot then stays where it was.
@@ -297,10 +298,7 @@ class SimWorld:
         old = robot.body.pose
         physics = self.physics
         assert physics is not None
-        if len(self.robots) == 1:
-            physics = self.physics = Physics(self.world.geometry, self.substeps)
-        else:
-            physics.remove_robot(robot.body)
+        physics.remove_robot(robot.body)
         try:
             robot.body = physics.add_robot(robot.model, pose.x, pose.y, math.radians(pose.th))
         except PlacementError:

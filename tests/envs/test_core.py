@@ -90,6 +90,23 @@ def test_same_seed_same_episode(wander) -> None:
         other.close()
 
 
+def test_reset_after_a_crash_repeats_a_fresh_episode(wander) -> None:
+    # Crashing leaves cached wall contacts and joint impulses in the physics; a seeded reset
+    # must still replay exactly what a brand-new env does with that seed.
+    wander.reset(seed=3)
+    for _ in range(200):
+        *_, terminated, truncated, info = wander.step(np.ones(2, dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert info["collided"]
+    assert wander.unwrapped.backend.sim.physics.dynamic_cycles > 0
+    fresh = gymnasium.make("amigo_env/Wander-v0")
+    try:
+        assert same(rollout(wander, 11, steps=300), rollout(fresh, 11, steps=300))
+    finally:
+        fresh.close()
+
+
 def test_seed_argument_seeds_the_first_reset() -> None:
     a = gymnasium.make("amigo_env/Wander-v0", seed=5)
     b = gymnasium.make("amigo_env/Wander-v0")
