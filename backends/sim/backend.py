@@ -90,9 +90,7 @@ class SimRobot:
 
     def count_wheels(self) -> None:
         """Feed the encoders the actual wheel travel of every step of the last cycle."""
-        update = self.odometry.update
-        for left, right in self.body.travel:
-            update(left, right)
+        self.odometry.count(self.body.travel)
 
     def build_state(self) -> RobotState:
         odo, body, fw = self.odometry, self.body, self.firmware

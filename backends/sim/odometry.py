@@ -10,6 +10,7 @@ it drifts away from the true pose the way real odometry does (the thesis's figur
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -139,28 +140,39 @@ class Odometry:
 
     def update(self, left_mm: float, right_mm: float) -> None:
         """Count one step's true wheel travel (mm, signed) and integrate the believed pose."""
+        self.count(((left_mm, right_mm),))
+
+    def count(self, travel: Sequence[tuple[float, float]]) -> None:
+        """``update`` for each step's (left, right) travel (mm) in turn, in one call."""
         noise = self.noise
-        if self._slip_mm:
-            left_mm += self._normal() * math.sqrt(noise.slip_per_mm * abs(left_mm))
-            right_mm += self._normal() * math.sqrt(noise.slip_per_mm * abs(right_mm))
-        left = self._left_rest + left_mm * self._ticks_per_mm
-        right = self._right_rest + right_mm * self._ticks_per_mm
-        left_ticks = round(left)
-        right_ticks = round(right)
-        self._left_rest = left - left_ticks
-        self._right_rest = right - right_ticks
-        self.left_ticks += left_ticks
-        self.right_ticks += right_ticks
-        dl = left_ticks * self._left_mm
-        dr = right_ticks * self._right_mm
-        ds = (dl + dr) / 2.0
-        dth = (dr - dl) / self._base
-        if self._slip_rad and dth != 0.0:
-            dth += self._normal() * math.sqrt(noise.slip_per_rad * abs(dth))
-        mid = self.th + dth / 2.0
-        self.x += ds * math.cos(mid)
-        self.y += ds * math.sin(mid)
-        self.th += dth
+        slip_mm, slip_rad = noise.slip_per_mm, noise.slip_per_rad
+        ticks_per_mm = self._ticks_per_mm
+        left_rest, right_rest = self._left_rest, self._right_rest
+        x, y, th = self.x, self.y, self.th
+        for left_mm, right_mm in travel:
+            if self._slip_mm:
+                left_mm += self._normal() * math.sqrt(slip_mm * abs(left_mm))
+                right_mm += self._normal() * math.sqrt(slip_mm * abs(right_mm))
+            left = left_rest + left_mm * ticks_per_mm
+            right = right_rest + right_mm * ticks_per_mm
+            left_ticks = round(left)
+            right_ticks = round(right)
+            left_rest = left - left_ticks
+            right_rest = right - right_ticks
+            self.left_ticks += left_ticks
+            self.right_ticks += right_ticks
+            dl = left_ticks * self._left_mm
+            dr = right_ticks * self._right_mm
+            ds = (dl + dr) / 2.0
+            dth = (dr - dl) / self._base
+            if self._slip_rad and dth != 0.0:
+                dth += self._normal() * math.sqrt(slip_rad * abs(dth))
+            mid = th + dth / 2.0
+            x += ds * math.cos(mid)
+            y += ds * math.sin(mid)
+            th += dth
+        self._left_rest, self._right_rest = left_rest, right_rest
+        self.x, self.y, self.th = x, y, th
 
     def _normal(self) -> float:
         if self._next == len(self._normals):
