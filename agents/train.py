@@ -187,17 +187,17 @@ def train(
     venv = make_vec_env(env_id, kwargs, num_envs, vec)
     eval_env = gymnasium.make(env_id, **kwargs)
     callback = Progress()
-    tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
+    logger = None
     try:
         model = getattr(sb3, algo.upper())(
-            "MlpPolicy",
-            venv,
-            seed=seed,
-            device="cpu",
-            verbose=0,
-            tensorboard_log=tensorboard,
-            **(algo_kwargs or {}),
+            "MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **(algo_kwargs or {})
         )
+        if importlib.util.find_spec("tensorboard"):
+            from stable_baselines3.common.logger import configure
+
+            # Our own logger, so its writer thread is closed with the run.
+            logger = configure(str(out / "tb"), ["tensorboard"])
+            model.set_logger(logger)
         metrics["interrupted"] = False
         try:
             model.learn(total_timesteps=steps, callback=callback)
@@ -210,6 +210,8 @@ def train(
         save(model)
     finally:
         callback.close()
+        if logger is not None:
+            logger.close()
         eval_env.close()
         venv.close()
     return metrics

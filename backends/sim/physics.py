@@ -172,17 +172,18 @@ class RobotBody:
 
     def sync(self) -> None:
         """Push the true pose and the motion about to happen to the pymunk bodies."""
-        body = self.body
-        body.position = (self._x, self._y)
-        body.angle = self._th
+        body, control = self._body_ptr, self._control_ptr
+        _cp.cpBodySetPosition(body, (self._x, self._y))
+        _cp.cpBodySetAngle(body, self._th)
         # pymunk moves a body with the velocity solved in the previous step: give it the velocity
         # of the first substep's setpoint, as if it had been driving in substeps all along.
         v = (self._left_from + self._right_from) / 2.0
         w = (self._right_from - self._left_from) / (2.0 * self._half_base)
-        body.velocity = (v * math.cos(self._th), v * math.sin(self._th))
-        body.angular_velocity = w
-        self.control.velocity = body.velocity
-        self.control.angular_velocity = w
+        velocity = (v * math.cos(self._th), v * math.sin(self._th))
+        _cp.cpBodySetVelocity(body, velocity)
+        _cp.cpBodySetAngularVelocity(body, w)
+        _cp.cpBodySetVelocity(control, velocity)
+        _cp.cpBodySetAngularVelocity(control, w)
         self._left_cmd, self._right_cmd = self._left_from, self._right_from
         self._w_next = w
 

@@ -36,6 +36,12 @@ def test_tiny_ppo_run_saves_model_and_metrics(tmp_path: Path) -> None:
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["algo"] == "ppo" and saved["env_kwargs"]["world"] == "box"
     assert [e["timesteps"] for e in saved["evaluations"]] == [128, 256, 256]
+    # TensorBoard logs (the rl extra installs tensorboard): SB3's scalars and our evaluations.
+    (events,) = (tmp_path / "tb").glob("events.out.tfevents.*")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = EventAccumulator(str(events)).Reload().Tags()["scalars"]
+    assert "eval/mean_return" in tags and "train/value_loss" in tags
     env = gymnasium.make("amigo_env/Wander-v0", world="box", max_episode_steps=200)
     try:
         model = load_agent(str(tmp_path), env)
