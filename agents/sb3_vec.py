@@ -22,11 +22,13 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 import amigo_env  # noqa: F401  (registers the environments)
+from amigo_env.envs.parallel import ParallelVectorEnv
 from amigo_env.envs.vector import AmigoVectorEnv
 
 
 class AmigoSB3VecEnv(VecEnv):
-    """SB3 ``VecEnv`` over an ``AmigoVectorEnv`` built with ``autoreset_mode=SAME_STEP``.
+    """SB3 ``VecEnv`` over an ``AmigoVectorEnv`` (or its ``ParallelVectorEnv`` of worker
+    processes) built with ``autoreset_mode=SAME_STEP``.
 
     Args:
         venv: the batched env; the adapter closes it on ``close``.
@@ -35,7 +37,7 @@ class AmigoSB3VecEnv(VecEnv):
         ValueError: ``venv`` does not reset in the same step.
     """
 
-    def __init__(self, venv: AmigoVectorEnv) -> None:
+    def __init__(self, venv: AmigoVectorEnv | ParallelVectorEnv) -> None:
         if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
             raise ValueError(
                 "SB3 needs autoreset_mode=AutoresetMode.SAME_STEP, got "
@@ -78,15 +80,12 @@ class AmigoSB3VecEnv(VecEnv):
         return [None] * self.num_envs if frames is None else list(frames)
 
     # Attributes and methods of the sub-envs (``AmigoEnv`` instances).
-    def _envs(self, indices: VecEnvIndices) -> list[Any]:
-        return [self.venv.envs[i] for i in self._get_indices(indices)]
-
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(env, attr_name) for env in self._envs(indices)]
+        return [self.venv.env_attr(i, attr_name) for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for env in self._envs(indices):
-            setattr(env, attr_name, value)
+        for i in self._get_indices(indices):
+            self.venv.set_env_attr(i, attr_name, value)
 
     def env_method(
         self,
@@ -96,7 +95,8 @@ class AmigoSB3VecEnv(VecEnv):
         **method_kwargs: Any,
     ) -> list[Any]:
         return [
-            getattr(env, method_name)(*method_args, **method_kwargs) for env in self._envs(indices)
+            self.venv.call_env(i, method_name, *method_args, **method_kwargs)
+            for i in self._get_indices(indices)
         ]
 
     def env_is_wrapped(
@@ -116,7 +116,8 @@ class AmigoSB3VecEnv(VecEnv):
 def make_sb3_vec_env(env_id: str, num_envs: int, **kwargs: Any) -> VecMonitor:
     """``num_envs`` robots of ``env_id`` in one batched env, ready for SB3 (with ``VecMonitor``).
 
-    ``kwargs`` go to ``gymnasium.make_vec`` (env arguments, ``max_episode_steps``).
+    ``kwargs`` go to ``gymnasium.make_vec`` (env arguments, ``max_episode_steps``, ``workers``
+    to split the robots across worker processes).
     """
     venv = gymnasium.make_vec(
         env_id,

@@ -71,9 +71,12 @@ def default_vec(env_id: str, num_envs: int) -> str:
     return "batched" if spec.vector_entry_point is not None else "subproc"
 
 
-def make_vec_env(env_id: str, kwargs: dict[str, Any], num_envs: int, vec: str) -> Any:
-    """``num_envs`` copies of the env: all robots in one batched simulator (``batched``), or
-    separate envs in one process (``dummy``) or one process each (``subproc``)."""
+def make_vec_env(
+    env_id: str, kwargs: dict[str, Any], num_envs: int, vec: str, workers: int = 1
+) -> Any:
+    """``num_envs`` copies of the env: all robots in one batched simulator (``batched``, split
+    across ``workers`` processes), or separate envs in one process (``dummy``) or one process
+    each (``subproc``)."""
     from functools import partial
 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -81,7 +84,9 @@ def make_vec_env(env_id: str, kwargs: dict[str, Any], num_envs: int, vec: str) -
     if vec == "batched":
         from agents.sb3_vec import make_sb3_vec_env
 
-        return make_sb3_vec_env(env_id, num_envs, **kwargs)
+        return make_sb3_vec_env(env_id, num_envs, workers=workers, **kwargs)
+    if workers != 1:
+        raise ValueError(f"workers split the batched simulator; --vec {vec} takes no --workers")
 
     worker = vec == "subproc"
     fns: list[Callable[[], Any]] = [
@@ -101,6 +106,7 @@ def train(
     seed: int = 0,
     num_envs: int = 1,
     vec: str | None = None,
+    workers: int = 1,
     eval_every: int = 10_000,
     eval_episodes: int = 5,
     env_kwargs: dict[str, Any] | None = None,
@@ -133,6 +139,7 @@ def train(
         "seed": seed,
         "num_envs": num_envs,
         "vec": vec,
+        "workers": workers,
         "steps_requested": steps,
         "env_kwargs": kwargs,
         "evaluations": [],
@@ -184,7 +191,7 @@ def train(
             if self.bar is not None:
                 self.bar.close()
 
-    venv = make_vec_env(env_id, kwargs, num_envs, vec)
+    venv = make_vec_env(env_id, kwargs, num_envs, vec, workers)
     eval_env = gymnasium.make(env_id, **kwargs)
     callback = Progress()
     logger = None
@@ -236,6 +243,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ids); dummy: separate envs in this process; subproc: one process each",
     )
     parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="with --vec batched: split the robots across this many processes (default 1)",
+    )
+    parser.add_argument(
         "--engine",
         choices=("sb3", "rllib"),
         default="sb3",
@@ -263,6 +276,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             num_envs=args.num_envs,
             vec=args.vec,
+            workers=args.workers,
             eval_every=args.eval_every,
             eval_episodes=args.eval_episodes,
             env_kwargs=env_kwargs(args),

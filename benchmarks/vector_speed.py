@@ -5,14 +5,16 @@ All in one run, single machine, no rendering, Wander-v0 in ``room1`` with the fu
 near walls, with the same seeded random actions as ``benchmarks/env_speed.py``; sub-envs that end
 are reset (next-step autoreset) and the resets count in the time.
 
-- batched: ``gymnasium.make_vec(id, N, vectorization_mode="vector_entry_point")``;
+- batched: ``gymnasium.make_vec(id, N, vectorization_mode="vector_entry_point")``, in this
+  process, and split across ``--workers`` processes (``workers=K``, default 2: one a core);
 - sync / async: ``vectorization_mode="sync"`` / ``"async"`` (one process per sub-env; only up
   to ``--async-max`` sub-envs, since hundreds of processes on a 2-core machine measure nothing
   but the scheduler);
 - IR-SIM 2.12.0: one robot with an 8-beam lidar in the same walls (``env_speed.irsim_rate``).
 
-Then PPO (stable-baselines3, ``MlpPolicy``, CPU) training throughput on the batched env against
-``SubprocVecEnv`` of separate envs, same number of robots, same PPO settings.
+Then PPO (stable-baselines3, ``MlpPolicy``, CPU) training throughput on the batched env (in this
+process and split across ``--workers``) against ``SubprocVecEnv`` of separate envs, same number of
+robots, same PPO settings.
 
 Prints medians and ratios. Target: >= 100,000 env steps per second (100x IR-SIM) at the best N.
 
@@ -40,9 +42,12 @@ ENV_ID = "amigo_env/Wander-v0"
 TARGET = 100_000.0
 
 
-def vector_rate(mode: str, num_envs: int, env_steps: int, seed: int) -> float:
+def vector_rate(mode: str, num_envs: int, env_steps: int, seed: int, workers: int = 1) -> float:
     """Env steps (robot steps, summed over sub-envs) per second of one vector env."""
-    envs = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode=mode, world="room1")
+    options = {"workers": workers} if workers > 1 else {}
+    envs = gymnasium.make_vec(
+        ENV_ID, num_envs=num_envs, vectorization_mode=mode, world="room1", **options
+    )
     try:
         steps = max(env_steps // num_envs, 20)
         rng = np.random.default_rng(seed)
@@ -57,8 +62,9 @@ def vector_rate(mode: str, num_envs: int, env_steps: int, seed: int) -> float:
         envs.close()
 
 
-def ppo_rate(vec: str, num_envs: int, steps: int) -> float:
-    """PPO training env steps per second on ``num_envs`` robots (``batched`` or ``subproc``)."""
+def ppo_rate(vec: str, num_envs: int, steps: int, workers: int = 1) -> float:
+    """PPO training env steps per second on ``num_envs`` robots (``batched``, split across
+    ``workers`` processes, or ``subproc``)."""
     from functools import partial
 
     from stable_baselines3 import PPO
@@ -67,7 +73,7 @@ def ppo_rate(vec: str, num_envs: int, steps: int) -> float:
     from agents.sb3_vec import make_sb3_vec_env
 
     if vec == "batched":
-        venv = make_sb3_vec_env(ENV_ID, num_envs)
+        venv = make_sb3_vec_env(ENV_ID, num_envs, workers=workers)
     else:
         make = partial(gymnasium.make, "amigo_env:" + ENV_ID)
         venv = VecMonitor(SubprocVecEnv([make] * num_envs, start_method="forkserver"))
@@ -88,6 +94,9 @@ def main() -> None:
     parser.add_argument("--env-steps", type=int, default=20_000, help="env steps per run")
     parser.add_argument("--runs", type=int, default=3, help="runs of each (median)")
     parser.add_argument("--async-max", type=int, default=16, help="largest async vector env")
+    parser.add_argument(
+        "--workers", type=int, default=2, help="processes of the split batched env (one a core)"
+    )
     parser.add_argument("--ppo-envs", type=int, default=16, help="robots for the PPO figures")
     parser.add_argument("--ppo-steps", type=int, default=16_384, help="PPO steps per run")
     args = parser.parse_args()
@@ -100,31 +109,44 @@ def main() -> None:
         )
     print(f"env steps per second (median of {args.runs}), {ENV_ID} room1, full sonar model")
     print(f"  IR-SIM 2.12.0, one robot: {irsim:10.0f}")
-    print(f"  {'N':>5} {'batched':>10} {'sync':>10} {'async':>10} {'vs sync':>8} {'vs IR-SIM':>10}")
+    w = args.workers
+    print(
+        f"  {'N':>5} {'batched':>10} {f'x{w} procs':>10} {'sync':>10} {'async':>10} "
+        f"{'vs sync':>8} {'vs IR-SIM':>10}"
+    )
     best = 0.0
     for n in args.sizes:
         rates: dict[str, float] = {}
-        modes = ["vector_entry_point", "sync"] + (["async"] if n <= args.async_max else [])
+        modes = ["vector_entry_point", "workers", "sync"]
+        modes += ["async"] if n <= args.async_max else []
         for mode in modes:
-            runs = [vector_rate(mode, n, args.env_steps, seed=run) for run in range(args.runs)]
+            if mode == "workers" and n < w:
+                continue
+            runs = [
+                vector_rate("vector_entry_point", n, args.env_steps, seed=run, workers=w)
+                if mode == "workers"
+                else vector_rate(mode, n, args.env_steps, seed=run)
+                for run in range(args.runs)
+            ]
             rates[mode] = statistics.median(runs)
-        batched = rates["vector_entry_point"]
-        best = max(best, batched)
-        shown_async = f"{rates['async']:10.0f}" if "async" in rates else f"{'-':>10}"
-        print(
-            f"  {n:>5} {batched:10.0f} {rates['sync']:10.0f} {shown_async} "
-            f"{batched / rates['sync']:7.1f}x {batched / irsim:9.1f}x"
-        )
+        fastest = max(rates.get("workers", 0.0), rates["vector_entry_point"])
+        best = max(best, fastest)
+        shown = [
+            f"{rates[mode]:10.0f}" if mode in rates else f"{'-':>10}"
+            for mode in ("vector_entry_point", "workers", "sync", "async")
+        ]
+        print(f"  {n:>5} {' '.join(shown)} {fastest / rates['sync']:7.1f}x {fastest / irsim:9.1f}x")
     verdict = "meets" if best >= TARGET else "misses"
     print(f"  best batched: {best:.0f} env steps/s ({verdict} the {TARGET:.0f}/s target)")
 
     n = args.ppo_envs
     batched_ppo = ppo_rate("batched", n, args.ppo_steps)
+    split_ppo = ppo_rate("batched", n, args.ppo_steps, workers=w)
     subproc_ppo = ppo_rate("subproc", n, args.ppo_steps)
     print(f"PPO training env steps per second, {n} robots, {args.ppo_steps} steps")
-    print(f"  batched env:   {batched_ppo:10.0f}")
-    print(f"  SubprocVecEnv: {subproc_ppo:10.0f}")
-    print(f"  ratio: {batched_ppo / subproc_ppo:.1f}x")
+    print(f"  batched env:           {batched_ppo:10.0f}  {batched_ppo / subproc_ppo:5.1f}x")
+    print(f"  batched, {w} processes:{split_ppo:11.0f}  {split_ppo / subproc_ppo:5.1f}x")
+    print(f"  SubprocVecEnv:         {subproc_ppo:10.0f}")
 
 
 if __name__ == "__main__":

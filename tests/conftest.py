@@ -1,8 +1,9 @@
-"""Suite-wide fixtures: no test may leave a thread or a socket behind."""
+"""Suite-wide fixtures: no test may leave a backend, thread, socket or worker process behind."""
 
 from __future__ import annotations
 
 import gc
+import multiprocessing
 import threading
 import time
 from collections.abc import Iterator
@@ -23,8 +24,10 @@ def _open_sockets() -> set[tuple[object, ...]]:
 
 @pytest.fixture(autouse=True)
 def no_leaked_resources() -> Iterator[None]:
-    """Fail a test that leaves a backend open, a thread running or an inet socket open."""
+    """Fail a test that leaves a backend open, a thread or worker process running or an inet
+    socket open."""
     threads_before = set(threading.enumerate())
+    children_before = set(multiprocessing.active_children())
     sockets_before = _open_sockets()
     backends_before = set(map(id, open_backends()))
     yield
@@ -42,5 +45,9 @@ def no_leaked_resources() -> Iterator[None]:
             break
         gc.collect()  # only when something is left: a collection costs up to 0.2 s
         time.sleep(0.02)
+    leaked_children = set(multiprocessing.active_children()) - children_before
+    for child in leaked_children:
+        child.terminate()
+    assert not leaked_children, f"test left processes running: {[p.name for p in leaked_children]}"
     assert not leaked_threads, f"test left threads running: {[t.name for t in leaked_threads]}"
     assert not leaked_sockets, f"test left sockets open: {sorted(map(str, leaked_sockets))}"

@@ -13,9 +13,9 @@ from typing import Any
 
 ENTRY_POINT = "amigo_env.envs.core:AmigoEnv"
 
-VECTOR_ENTRY_POINT = "amigo_env.envs.vector:AmigoVectorEnv"
+VECTOR_ENTRY_POINT = "amigo_env.envs.vector:make_vector_env"
 """The native batched vector env of the simulator tasks (``vectorization_mode=
-"vector_entry_point"``)."""
+"vector_entry_point"``; ``workers=K`` splits it across K processes)."""
 
 ENVS: dict[str, dict[str, Any]] = {
     "amigo_env/Wander-v0": {

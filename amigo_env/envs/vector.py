@@ -179,7 +179,7 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._check_open()
         if not self._started:
             raise ResetNeeded("call reset() before step()")
-        clipped = self._check_actions(actions)
+        clipped = check_actions(actions, self.num_envs)
         n = self.num_envs
         rewards = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
@@ -277,6 +277,18 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         assert frame is not None
         return frame
 
+    def env_attr(self, index: int, name: str) -> Any:
+        """Attribute ``name`` of sub-env ``index`` (an ``AmigoEnv``)."""
+        return getattr(self.envs[index], name)
+
+    def set_env_attr(self, index: int, name: str, value: Any) -> None:
+        """Set attribute ``name`` of sub-env ``index``."""
+        setattr(self.envs[index], name, value)
+
+    def call_env(self, index: int, name: str, *args: Any, **kwargs: Any) -> Any:
+        """``getattr(sub_env, name)(*args, **kwargs)`` on sub-env ``index``."""
+        return getattr(self.envs[index], name)(*args, **kwargs)
+
     def close_extras(self, **kwargs: Any) -> None:
         """Stop every robot and release every sub-env; safe to call twice."""
         for env in self.envs:
@@ -295,14 +307,26 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._ended[i] = False
         return observation, info
 
-    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
-        """The action batch as float64, clipped to the box; ValueError naming a bad row."""
-        values = np.asarray(actions, dtype=np.float64)
-        shape = (self.num_envs, 2)
-        if values.shape != shape:
-            raise ValueError(f"actions must have shape {shape}, got {values.shape}")
-        finite = np.isfinite(values).all(axis=1)
-        if not finite.all():
-            row = int(np.flatnonzero(~finite)[0])
-            raise ValueError(f"actions row {row} must be finite, got {values[row].tolist()}")
-        return np.clip(values, -1.0, 1.0)
+
+def check_actions(actions: np.ndarray, num_envs: int) -> np.ndarray:
+    """An action batch ``(num_envs, 2)`` as float64, clipped to the box; ValueError naming a
+    bad row."""
+    values = np.asarray(actions, dtype=np.float64)
+    shape = (num_envs, 2)
+    if values.shape != shape:
+        raise ValueError(f"actions must have shape {shape}, got {values.shape}")
+    finite = np.isfinite(values).all(axis=1)
+    if not finite.all():
+        row = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f"actions row {row} must be finite, got {values[row].tolist()}")
+    return np.clip(values, -1.0, 1.0)
+
+
+def make_vector_env(num_envs: int, workers: int = 1, **kwargs: Any) -> VectorEnv:
+    """The simulator tasks' vector entry point: one ``AmigoVectorEnv`` of ``num_envs`` robots,
+    or with ``workers`` > 1 that many of them in worker processes (``ParallelVectorEnv``)."""
+    if workers == 1:
+        return AmigoVectorEnv(num_envs, **kwargs)
+    from amigo_env.envs.parallel import ParallelVectorEnv
+
+    return ParallelVectorEnv(num_envs, workers, **kwargs)

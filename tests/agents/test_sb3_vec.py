@@ -17,9 +17,10 @@ from agents.train import default_vec, train
 from amigo_env.envs.vector import AmigoVectorEnv
 
 
-def test_adapter_matches_dummy_vec_env_with_terminal_observations() -> None:
+@pytest.mark.parametrize("workers", [1, 2])
+def test_adapter_matches_dummy_vec_env_with_terminal_observations(workers: int) -> None:
     kwargs = {"max_episode_steps": 25}
-    batched = make_sb3_vec_env("amigo_env/GoalNav-v0", 3, **kwargs)
+    batched = make_sb3_vec_env("amigo_env/GoalNav-v0", 3, workers=workers, **kwargs)
     separate = DummyVecEnv([partial(gymnasium.make, "amigo_env/GoalNav-v0", **kwargs)] * 3)
     try:
         batched.seed(7)
@@ -57,12 +58,17 @@ def test_adapter_needs_same_step_autoreset() -> None:
         venv.close()
 
 
-def test_adapter_reaches_the_sub_envs() -> None:
-    venv = make_sb3_vec_env("amigo_env/Wander-v0", 2, render_mode="rgb_array", render_size=64)
+@pytest.mark.parametrize("workers", [1, 2])
+def test_adapter_reaches_the_sub_envs(workers: int) -> None:
+    venv = make_sb3_vec_env(
+        "amigo_env/Wander-v0", 2, workers=workers, render_mode="rgb_array", render_size=64
+    )
     try:
         venv.reset()
         assert venv.get_attr("dt") == [0.1, 0.1]
-        assert venv.env_method("render", indices=1)[0].shape == (64, 64, 3)
+        venv.set_attr("render_size", 32, indices=[1])
+        assert venv.get_attr("render_size") == [64, 32]
+        assert venv.env_method("render", indices=0)[0].shape == (64, 64, 3)
         assert len(venv.get_images()) == 2
     finally:
         venv.close()
@@ -86,12 +92,16 @@ def test_amigo_train_uses_the_batched_env_for_several_robots(tmp_path: Path) -> 
         steps=256,
         out=tmp_path,
         num_envs=4,
+        workers=2,
         eval_every=0,
         eval_episodes=1,
         env_kwargs={"world": "box", "max_episode_steps": 50},
         algo_kwargs={"n_steps": 32, "batch_size": 64, "n_epochs": 1},
         progress=False,
     )
-    assert metrics["vec"] == "batched" and metrics["steps_done"] == 256
+    assert metrics["vec"] == "batched" and metrics["workers"] == 2
+    assert metrics["steps_done"] == 256
+    with pytest.raises(ValueError, match="--vec dummy takes no --workers"):
+        train("amigo_env/Wander-v0", steps=8, out=tmp_path, num_envs=2, vec="dummy", workers=2)
     assert default_vec("amigo_env/WanderReal-v0", 4) == "subproc"
     assert default_vec("amigo_env/Wander-v0", 1) == "dummy"
