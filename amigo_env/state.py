@@ -33,8 +33,8 @@ class Pose:
 
     @classmethod
     def from_radians(cls, x: float, y: float, th_rad: float) -> Pose:
-        """``Pose(x, y, degrees(th_rad))`` (mm, mm, rad), built in a third of the time (the
-        simulator builds two a cycle)."""
+        """``Pose(x, y, degrees(th_rad))`` (mm, mm, rad), built faster: the simulator builds two
+        a cycle."""
         if not math.isfinite(x + y + th_rad):
             raise ValueError(f"pose must be finite, got ({x}, {y}, {th_rad} rad)")
         pose = _new(cls)

@@ -19,6 +19,7 @@ import multiprocessing
 import signal
 import traceback
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
 import numpy as np
@@ -35,34 +36,54 @@ JOIN_TIMEOUT = 10.0
 
 def _serve(conn: Connection, num_envs: int, env_kwargs: dict[str, Any]) -> None:
     """A worker's loop: build its shard, then answer ``(method, args, kwargs)`` requests (calls
-    of its ``AmigoVectorEnv``) until closed."""
+    of its ``AmigoVectorEnv``) until closed or until the parent goes away."""
     # Ctrl-C is the parent's to handle: it closes the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    env: AmigoVectorEnv | None = None
     try:
         env = AmigoVectorEnv(num_envs, **env_kwargs)
-        conn.send(("ok", (env.single_observation_space, env.single_action_space)))
+    except Exception as exc:
+        with contextlib.suppress(OSError):
+            conn.send_bytes(_error(exc))
+        conn.close()
+        return
+    try:
+        conn.send_bytes(_answer("ok", (env.single_observation_space, env.single_action_space)))
         while True:
             try:
                 method, args, kwargs = conn.recv()
             except EOFError:  # the parent is gone
                 return
             if method == "close":
-                conn.send(("ok", None))
+                conn.send_bytes(_answer("ok", None))
                 return
             try:
-                conn.send(("ok", getattr(env, method)(*args, **kwargs)))
+                answer = _answer("ok", getattr(env, method)(*args, **kwargs))
             except Exception as exc:
-                conn.send(("error", (exc, traceback.format_exc())))
-    except OSError:  # the parent is gone
+                answer = _error(exc)
+            conn.send_bytes(answer)
+    except (BrokenPipeError, ConnectionResetError):  # the parent is gone
         pass
-    except Exception as exc:
-        with contextlib.suppress(OSError):
-            conn.send(("error", (exc, traceback.format_exc())))
     finally:
-        if env is not None:
-            env.close()
+        env.close()
         conn.close()
+
+
+def _answer(status: str, value: Any) -> bytes:
+    """A pickled ``(status, value)`` reply; an unpicklable value becomes an error reply."""
+    try:
+        return bytes(ForkingPickler.dumps((status, value)))
+    except Exception as exc:
+        return _error(exc)
+
+
+def _error(exc: Exception) -> bytes:
+    """The reply that carries ``exc`` and its traceback to the parent (as a ``RuntimeError``
+    naming it if the exception itself cannot be pickled)."""
+    text = traceback.format_exc()
+    try:
+        return bytes(ForkingPickler.dumps(("error", (exc, text))))
+    except Exception:
+        return bytes(ForkingPickler.dumps(("error", (RuntimeError(f"{exc!r}"), text))))
 
 
 def _merge_infos(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:

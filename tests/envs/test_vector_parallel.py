@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 import amigo_env  # noqa: F401  (registers the environments)
 from amigo_env.envs.parallel import ParallelVectorEnv
 from amigo_env.envs.vector import AmigoVectorEnv
-from amigo_env.errors import BackendClosed, ConfigError
+from amigo_env.errors import BackendClosed, ConfigError, UnknownWorldError
 
 ENV_ID = "amigo_env/Wander-v0"
 
@@ -24,8 +24,7 @@ def make(num_envs: int, workers: int, **kwargs: object):
         num_envs=num_envs,
         vectorization_mode="vector_entry_point",
         workers=workers,
-        world="box",
-        **kwargs,
+        **{"world": "box", **kwargs},
     )
 
 
@@ -94,6 +93,10 @@ def test_partial_reset_per_shard_and_sub_env_access() -> None:
         assert env.call_env(2, "render").shape == single.render_env(2).shape
         with pytest.raises(ValueError, match=r"index must be in \[0, 3\)"):
             env.render_env(3)
+        # What cannot travel between processes is an error, and the worker carries on.
+        with pytest.raises(TypeError, match="pickle"):
+            env.env_attr(0, "backend")
+        assert env.env_attr(0, "dt") == 0.1
     finally:
         env.close()
         single.close()
@@ -108,6 +111,8 @@ def test_bad_arguments_are_named() -> None:
     with pytest.raises(ConfigError, match="unknown task") as raised:
         make(2, 2, task="dance")
     assert any("in vector env worker" in note for note in raised.value.__notes__)
+    with pytest.raises(UnknownWorldError, match="no such file"):
+        make(2, 2, world="no/such/room.map")
 
 
 def test_bad_actions_name_the_row_and_the_env_keeps_working() -> None:
