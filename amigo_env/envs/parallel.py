@@ -313,6 +313,10 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             except (EOFError, OSError):
                 error = error or self._lose(j)
                 continue
+            except BaseException:
+                # Ctrl-C while workers answer: their replies would answer the next request.
+                self._lost = "interrupted while the workers were answering; make a new env"
+                raise
             if status == "error":
                 exc, worker_traceback = value
                 exc.add_note(f"in vector env worker {j}:\n{worker_traceback}")

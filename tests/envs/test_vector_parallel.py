@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import gymnasium
 import numpy as np
@@ -146,3 +147,26 @@ def test_a_dead_worker_is_reported_and_close_still_works() -> None:
     assert not any(process.is_alive() for process in env._processes)
     with pytest.raises(ConfigError, match="closed"):
         env.reset()
+
+
+def test_ctrl_c_while_workers_answer_breaks_the_env_cleanly() -> None:
+    env = make(2, 2)
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        env.reset(seed=0)
+        env.set_env_attr(0, "pause", time.sleep)  # a sub-env "method" that keeps worker 0 busy
+        signal.setitimer(signal.ITIMER_REAL, 0.1)
+        with pytest.raises(KeyboardInterrupt):
+            env.call_env(0, "pause", 1.0)
+        # Worker 0's late reply must not pass for the answer to the next request.
+        with pytest.raises(BackendClosed, match="interrupted"):
+            env.step(np.zeros((2, 2), dtype=np.float32))
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        env.close()
+    assert not any(process.is_alive() for process in env._processes)
