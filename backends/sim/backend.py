@@ -357,11 +357,11 @@ class SimWorld:
             if not robot.firmware.sonar_enabled:
                 continue
             # Each robot's noise comes from its own generator, so robots do not disturb each other.
+            if circles is None:
+                robot.sonar = robot.sonar_array.measure_alone(robot.body.pose, robot.rng)
+                continue
             ranges = robot.sonar_array.measure(
-                np.array([robot.body.pose]),
-                robot.rng,
-                circles,
-                None if circles is None else robot.slot,
+                np.array([robot.body.pose]), robot.rng, circles, robot.slot
             )[0]
             ranges.flags.writeable = False
             robot.sonar = ranges

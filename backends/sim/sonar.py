@@ -97,11 +97,48 @@ class SonarArray:
         # Kernel scratch, reused: the kernel writes it before reading it and holds the GIL (it
         # is compiled without ``nogil``), so no two measurements share it at once.
         self._subset = np.empty(len(geometry.index[0]), dtype=np.int64)
+        self._one_pose = np.empty((1, 3))
+        self._one_noise = np.empty((1, len(self._mounts)))
 
     @property
     def count(self) -> int:
         """Number of transducers."""
         return len(self._mounts)
+
+    def measure_alone(
+        self, pose: tuple[float, float, float], rng: np.random.Generator
+    ) -> np.ndarray:
+        """``measure(np.array([pose]), rng)[0]``, read-only: one robot among the walls only,
+        with the same draws, at less cost per call (the simulator measures every cycle)."""
+        self._one_pose[0] = pose
+        noise = self._one_noise
+        rng.standard_normal(out=noise)
+        if self.config.dropout > 0.0:
+            noise[rng.random(noise.shape) < self.config.dropout] = np.nan
+        readings = np.empty(noise.shape)
+        table, grid, csr = self.geometry.index
+        empty = self._no_circles
+        bad = kernels.measure_sonar(
+            readings,
+            self._one_pose,
+            noise,
+            empty,
+            self._no_exclude,
+            empty,
+            empty,
+            self._subset,
+            self._mounts,
+            self._dirs,
+            self._params,
+            table,
+            grid,
+            csr,
+        )
+        if bad >= 0:
+            raise ValueError(f"poses must be finite, got row 0: {list(pose)}")
+        ranges = readings[0]
+        ranges.flags.writeable = False
+        return ranges
 
     def measure(
         self,

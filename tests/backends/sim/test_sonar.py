@@ -164,6 +164,21 @@ def test_batched_equals_one_by_one() -> None:
     assert batched.shape == (32, 16)
 
 
+@pytest.mark.parametrize("dropout", [0.0, 0.3])
+def test_measure_alone_equals_measure(dropout: float) -> None:
+    world = load_world("room1")
+    sonar = SonarArray(AMIGO_SH, world.geometry, SonarConfig(dropout=dropout))
+    places, rng, twin = (np.random.default_rng(seed) for seed in (3, 4, 4))
+    for _ in range(50):
+        pose = world.sample_free_pose(places, 250.0)
+        xy_th = (pose.x, pose.y, math.radians(pose.th))
+        alone = sonar.measure_alone(xy_th, rng)
+        np.testing.assert_array_equal(alone, sonar.measure(np.array([xy_th]), twin)[0])
+        assert not alone.flags.writeable
+    with pytest.raises(ValueError, match="finite"):
+        sonar.measure_alone((0.0, math.nan, 0.0), rng)
+
+
 def test_bad_arguments() -> None:
     sonar = SonarArray(ONE_SONAR, wall_at(1000.0, 0.0))
     rng = np.random.default_rng(0)
