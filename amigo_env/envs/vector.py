@@ -271,23 +271,21 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The RGB frame of sub-env ``index`` (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             raise ConfigError("render_env() needs render_mode='rgb_array'")
-        if not (isinstance(index, int | np.integer) and 0 <= index < self.num_envs):
-            raise ValueError(f"index must be in [0, {self.num_envs}), got {index!r}")
-        frame = self.envs[index].render()
+        frame = self._env(index).render()
         assert frame is not None
         return frame
 
     def env_attr(self, index: int, name: str) -> Any:
         """Attribute ``name`` of sub-env ``index`` (an ``AmigoEnv``)."""
-        return getattr(self.envs[index], name)
+        return getattr(self._env(index), name)
 
     def set_env_attr(self, index: int, name: str, value: Any) -> None:
         """Set attribute ``name`` of sub-env ``index``."""
-        setattr(self.envs[index], name, value)
+        setattr(self._env(index), name, value)
 
     def call_env(self, index: int, name: str, *args: Any, **kwargs: Any) -> Any:
         """``getattr(sub_env, name)(*args, **kwargs)`` on sub-env ``index``."""
-        return getattr(self.envs[index], name)(*args, **kwargs)
+        return getattr(self._env(index), name)(*args, **kwargs)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Stop every robot and release every sub-env; safe to call twice."""
@@ -298,6 +296,11 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _check_open(self) -> None:
         if self.closed:
             raise ConfigError("the vector env is closed")
+
+    def _env(self, index: int) -> AmigoEnv:
+        if not (isinstance(index, int | np.integer) and 0 <= index < self.num_envs):
+            raise ValueError(f"index must be in [0, {self.num_envs}), got {index!r}")
+        return self.envs[index]
 
     def _reset_row(
         self, i: int, seed: int | None, options: dict[str, Any]

@@ -214,6 +214,9 @@ def test_render_one_or_all_sub_envs() -> None:
         np.testing.assert_array_equal(batched.render_env(2), frames[2])
         with pytest.raises(ValueError, match="index must be in"):
             batched.render_env(N)
+        with pytest.raises(ValueError, match="index must be in"):
+            batched.env_attr(-1, "dt")
+        assert batched.env_attr(N - 1, "dt") == 0.1
     finally:
         batched.close()
         separate.close()
