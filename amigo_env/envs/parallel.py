@@ -27,7 +27,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from amigo_env.envs.vector import AmigoVectorEnv, check_actions
+from amigo_env.envs.vector import AmigoVectorEnv, check_actions, reset_arguments
 from amigo_env.errors import BackendClosed, ConfigError
 
 JOIN_TIMEOUT = 10.0
@@ -186,22 +186,7 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """As ``AmigoVectorEnv.reset``: ``seed`` an int ``s`` (row ``i`` gets ``s + i``), a
         list of one per row, or None; ``options["reset_mask"]`` resets only those rows."""
         self._check_open()
-        n = self.num_envs
-        if seed is None or isinstance(seed, int):
-            seeds = [None if seed is None else seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"reset needs {n} seeds (one per sub-env), got {len(seeds)}")
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is not None:
-            mask = np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_:
-                raise ValueError(
-                    f"options['reset_mask'] must be a bool array of shape ({n},), got "
-                    f"{mask.dtype} {mask.shape}"
-                )
+        seeds, options, mask = reset_arguments(seed, options, self.num_envs)
         requests = []
         for j in range(len(self._conns)):
             rows = self._rows(j)

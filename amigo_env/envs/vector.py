@@ -145,25 +145,8 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Other ``options`` go to every sub-env's ``reset`` (``pose``, ``random_pose``).
         """
         self._check_open()
-        n = self.num_envs
-        if seed is None or isinstance(seed, int):
-            seeds = [None if seed is None else seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"reset needs {n} seeds (one per sub-env), got {len(seeds)}")
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is None:
-            rows = np.arange(n)
-        else:
-            mask = np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_:
-                raise ValueError(
-                    f"options['reset_mask'] must be a bool array of shape ({n},), got "
-                    f"{mask.dtype} {mask.shape}"
-                )
-            rows = np.flatnonzero(mask)
+        seeds, options, mask = reset_arguments(seed, options, self.num_envs)
+        rows = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         infos: dict[str, Any] = {}
         for i in rows.tolist():
             self._observations[i], info = self._reset_row(i, seeds[i], options)
@@ -309,6 +292,30 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._elapsed[i] = 0
         self._ended[i] = False
         return observation, info
+
+
+def reset_arguments(
+    seed: int | list[int | None] | None, options: dict[str, Any] | None, num_envs: int
+) -> tuple[list[int | None], dict[str, Any], np.ndarray | None]:
+    """A vector reset's seed per row (``s + i`` for an int ``s``), the options for every sub-env
+    and the ``reset_mask`` (None: every row); ValueError naming a bad seed list or mask."""
+    n = num_envs
+    if seed is None or isinstance(seed, int):
+        seeds = [None if seed is None else seed + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"reset needs {n} seeds (one per sub-env), got {len(seeds)}")
+    options = dict(options or {})
+    mask = options.pop("reset_mask", None)
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != (n,) or mask.dtype != np.bool_:
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({n},), got "
+                f"{mask.dtype} {mask.shape}"
+            )
+    return seeds, options, mask
 
 
 def check_actions(actions: np.ndarray, num_envs: int) -> np.ndarray:

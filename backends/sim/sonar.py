@@ -116,24 +116,8 @@ class SonarArray:
         if self.config.dropout > 0.0:
             noise[rng.random(noise.shape) < self.config.dropout] = np.nan
         readings = np.empty(noise.shape)
-        table, grid, csr = self.geometry.index
         empty = self._no_circles
-        bad = kernels.measure_sonar(
-            readings,
-            self._one_pose,
-            noise,
-            empty,
-            self._no_exclude,
-            empty,
-            empty,
-            self._subset,
-            self._mounts,
-            self._dirs,
-            self._params,
-            table,
-            grid,
-            csr,
-        )
+        bad = self._cast(readings, self._one_pose, noise, empty, self._no_exclude, empty, empty)
         if bad >= 0:
             raise ValueError(f"poses must be finite, got row 0: {list(pose)}")
         ranges = readings[0]
@@ -194,24 +178,8 @@ class SonarArray:
         noise = rng.standard_normal(shape)
         if self.config.dropout > 0.0:
             noise[rng.random(shape) < self.config.dropout] = np.nan
-        table, grid, csr = self.geometry.index
         readings = np.empty(shape)
-        bad = kernels.measure_sonar(
-            readings,
-            poses,
-            noise,
-            circles,
-            exclude,
-            near,
-            in_cone,
-            self._subset,
-            self._mounts,
-            self._dirs,
-            self._params,
-            table,
-            grid,
-            csr,
-        )
+        bad = self._cast(readings, poses, noise, circles, exclude, near, in_cone)
         if bad >= n_robots:
             row = bad - n_robots
             raise ValueError(
@@ -220,3 +188,34 @@ class SonarArray:
         if bad >= 0:
             raise ValueError(f"poses must be finite, got row {bad}: {poses[bad].tolist()}")
         return readings
+
+    def _cast(
+        self,
+        readings: np.ndarray,
+        poses: np.ndarray,
+        noise: np.ndarray,
+        circles: np.ndarray,
+        exclude: np.ndarray,
+        near: np.ndarray,
+        in_cone: np.ndarray,
+    ) -> int:
+        """Run the kernel (see ``kernels.measure_sonar``) with this array's walls and rays."""
+        table, grid, csr = self.geometry.index
+        return int(
+            kernels.measure_sonar(
+                readings,
+                poses,
+                noise,
+                circles,
+                exclude,
+                near,
+                in_cone,
+                self._subset,
+                self._mounts,
+                self._dirs,
+                self._params,
+                table,
+                grid,
+                csr,
+            )
+        )
