@@ -37,21 +37,27 @@ TARGET_RATIO = 10.0
 AMIGO_RADIUS_M = 0.18
 
 
+def step_rate(env: gymnasium.Env, actions: np.ndarray, seed: int) -> float:
+    """``env.step`` calls per second over ``actions``, resetting episodes that end (the resets
+    count in the time); one warm-up step (numba caches) runs outside the timing."""
+    env.reset(seed=seed)
+    env.step(actions[0])
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return len(actions) / (time.perf_counter() - start)
+
+
 def amigo_rate(steps: int, seed: int) -> float:
     """Wander-v0 steps per second."""
     env = gymnasium.make("amigo_env/Wander-v0", world="room1")
     try:
         rng = np.random.default_rng(seed)
         actions = rng.uniform(-0.2, 0.6, size=(steps, 2)).astype(np.float32)
-        env.reset(seed=seed)
-        env.step(actions[0])  # compile and warm up outside the timing
-        env.reset(seed=seed)
-        start = time.perf_counter()
-        for action in actions:
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
-        return steps / (time.perf_counter() - start)
+        return step_rate(env, actions, seed)
     finally:
         env.close()
 

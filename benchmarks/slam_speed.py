@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,6 +32,9 @@ from slam.mapping import map_log
 from slam.record import record_sim
 from slam.sensor_model import SonarModel
 from slam.wrapper import SlamObservation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from env_speed import step_rate
 
 TARGET_SECONDS = 10.0
 
@@ -67,15 +71,7 @@ def step_seconds(wrapped: bool, steps: int, seed: int) -> float:
         env = SlamObservation(env, patch_cells=64)
     try:
         actions = np.random.default_rng(seed).uniform(-0.2, 0.6, size=(steps, 2))
-        env.reset(seed=seed)
-        env.step(actions[0])  # warm up (numba caches) outside the timing
-        env.reset(seed=seed)
-        start = time.perf_counter()
-        for action in actions:
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
-        return (time.perf_counter() - start) / steps
+        return 1.0 / step_rate(env, actions, seed)
     finally:
         env.close()
 

@@ -271,10 +271,10 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
             if self.config.random_start is not None
             else not self.backend.nondeterministic
         )
-        self.features: list[Feature] = common_features(self.model) + self.task.features(self.model)
+        task_features = self.task.features(self.model)
+        self.features: list[Feature] = common_features(self.model) + task_features
         self._low = np.array([f.low for f in self.features], dtype=np.float32)
         self._high = np.array([f.high for f in self.features], dtype=np.float32)
-        task_features = self.features[len(self.features) - len(self.task.features(self.model)) :]
         self._task_low = [f.low for f in task_features]
         self._task_high = [f.high for f in task_features]
         self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
