@@ -195,7 +195,7 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         collided = [False] * n
         states = list(befores)
         for _ in range(self.control_period):
-            self.batch.step_cycle(rows_list)
+            self.batch.step_cycle(rows)
             for k, i in enumerate(rows_list):
                 state = states[k] = envs[i].backend.read()
                 collided[i] = envs[i]._count_cycle(state) or collided[i]

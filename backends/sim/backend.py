@@ -20,7 +20,7 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,7 +30,15 @@ from amigo_env.state import Pose, RobotState
 from backends.base import Backend
 from backends.commands import Command, Op
 from backends.firmware import Firmware
-from backends.sim.odometry import Odometry, OdometryNoise, get_odometry_noise
+from backends.sim import kernels
+from backends.sim.kernels import SN_BATTERY, SN_SERIAL
+from backends.sim.odometry import (
+    NORMALS_PER_STEP,
+    Draws,
+    Odometry,
+    OdometryNoise,
+    get_odometry_noise,
+)
 from backends.sim.physics import Physics, RobotBody
 from backends.sim.sonar import SonarArray, SonarConfig
 from backends.sim.worlds import World, load_world
@@ -46,8 +54,28 @@ PLACEMENT_CLEARANCE = 50.0
 """Extra clearance (mm) beyond the body's radius when sampling a random start pose."""
 
 
+class RobotRows(NamedTuple):
+    """One robot's rows in arrays of many robots (see ``SimRobot.attach``)."""
+
+    firmware: np.ndarray
+    odometry: np.ndarray
+    body: np.ndarray
+    travel: np.ndarray
+    normals: np.ndarray
+    uniforms: np.ndarray
+    cursor: np.ndarray
+    sonar: np.ndarray
+    snapshot: np.ndarray
+
+
 class SimRobot:
-    """One robot of a ``SimWorld``: firmware, physics body, odometry, and its latest state."""
+    """One robot of a ``SimWorld``: firmware, physics body, odometry, and its latest state.
+
+    Every part keeps its state in float rows (firmware, body, odometry, random draws, sonar
+    ranges, the cycle's snapshot), so ``backends.sim.batch.BatchSim`` can hold the rows of many
+    robots in arrays and step them together (``attach``). ``state`` is built from the snapshot
+    taken at the end of the last cycle, when first asked for.
+    """
 
     def __init__(
         self,
@@ -68,19 +96,66 @@ class SimRobot:
         self.model = model
         self.name = name
         self.body = body
-        self.rng = rng
         self.keepalive = keepalive
+        self.draws = Draws(rng)
         self.firmware = Firmware(model)
-        self.odometry = Odometry(model, world.odometry_noise, rng)
-        self.sonar = np.full(model.sonar_count, model.sonar_max_range)
-        self.sonar.flags.writeable = False
-        self.battery = model.battery
-        self.state = self.build_state()
+        self.odometry = Odometry(model, world.odometry_noise, self.draws)
+        self.sonar_row = np.full(model.sonar_count, model.sonar_max_range)  # the latest ranges
+        self.snapshot = np.zeros(len(kernels.SNAPSHOT_COLUMNS))
+        self.snapshot[SN_BATTERY] = model.battery
+        self.rows: RobotRows | None = None
+        self._state: RobotState | None = None
+        self._state_serial = -1.0
+        self.take_snapshot()
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The generator of all this robot's noise (and its random start poses)."""
+        return self.draws.rng
+
+    @property
+    def battery(self) -> float:
+        """Battery voltage (V)."""
+        return float(self.snapshot[SN_BATTERY])
+
+    @battery.setter
+    def battery(self, volts: float) -> None:
+        self.snapshot[SN_BATTERY] = volts
+
+    @property
+    def sonar(self) -> np.ndarray:
+        """The latest sonar ranges (mm), a read-only copy."""
+        ranges = self.sonar_row.copy()
+        ranges.flags.writeable = False
+        return ranges
+
+    def attach(self, rows: RobotRows) -> None:
+        """Keep every part's state in ``rows`` (rows of many-robot arrays) from now on."""
+        self.firmware.attach(rows.firmware)
+        self.odometry.attach(rows.odometry)
+        self.body.attach(rows.body, rows.travel)
+        self.draws.attach(rows.normals, rows.uniforms, rows.cursor)
+        rows.sonar[:] = self.sonar_row
+        rows.snapshot[:] = self.snapshot
+        self.sonar_row, self.snapshot = rows.sonar, rows.snapshot
+        self.rows = rows
+
+    def replace_body(self, body: RobotBody) -> None:
+        """Take a fresh physics body (a reset), keeping the state where it is kept."""
+        if self.rows is not None:
+            body.attach(self.rows.body, self.rows.travel)
+        self.body = body
 
     def command(self, cmd: Command) -> None:
         if cmd.op is Op.SETO:
             self.odometry.reset()
         self.firmware.command(cmd)
+
+    def reserve_draws(self, substeps: int) -> None:
+        """Make sure the coming cycle's random draws are there (see ``Draws``)."""
+        count = self.model.sonar_count
+        dropout = self.sonar_array.config.dropout > 0.0
+        self.draws.reserve(NORMALS_PER_STEP * substeps + count, count if dropout else 0)
 
     def plan(self, cycle: float) -> None:
         """Run the firmware for the coming cycle: its setpoints become the body's drive."""
@@ -92,26 +167,59 @@ class SimRobot:
         """Feed the encoders the actual wheel travel of every step of the last cycle."""
         self.odometry.count(self.body.travel)
 
+    def take_snapshot(self) -> None:
+        """Record the robot as it is now for the state of the current cycle."""
+        kernels.take_snapshot(
+            self.snapshot, self.world.cycle, self.firmware.row, self.odometry.row, self.body.row
+        )
+
+    @property
+    def state(self) -> RobotState:
+        """The ``RobotState`` of the last complete cycle."""
+        serial = self.snapshot[SN_SERIAL]
+        if self._state is None or serial != self._state_serial:
+            self._state = self.build_state()
+            self._state_serial = serial
+        return self._state
+
     def build_state(self) -> RobotState:
-        odo, body, fw = self.odometry, self.body, self.firmware
-        left_vel, right_vel = body.left_vel, body.right_vel
-        # Positional, in RobotState's field order: built every cycle, and keywords cost 60 % more.
+        """A new ``RobotState`` of the last complete cycle (from its snapshot)."""
+        (
+            _,
+            cycle,
+            odo_x,
+            odo_y,
+            odo_th,
+            left_vel,
+            right_vel,
+            left_stalled,
+            right_stalled,
+            motors_enabled,
+            move_done,
+            heading_done,
+            battery,
+            true_x,
+            true_y,
+            true_th,
+        ) = self.snapshot.tolist()
+        cycle_time = self.world.cycle_time or 0.0
+        # Positional, in RobotState's field order (keywords cost 60 % more).
         return RobotState(
-            self.world.time,
-            self.world.cycle,
-            Pose.from_radians(odo.x, odo.y, odo.th),
+            cycle * cycle_time,
+            int(cycle),
+            Pose.from_radians(odo_x, odo_y, odo_th),
             left_vel,
             right_vel,
             (left_vel + right_vel) / 2.0,
             math.degrees((right_vel - left_vel) / self.model.wheel_base),
             self.sonar,
-            body.left_stalled,
-            body.right_stalled,
-            fw.motors_enabled,
-            fw.move_done,
-            fw.heading_done,
-            self.battery,
-            Pose.from_radians(*body.pose),
+            left_stalled == 1.0,
+            right_stalled == 1.0,
+            motors_enabled == 1.0,
+            move_done == 1.0,
+            heading_done == 1.0,
+            battery,
+            Pose.from_radians(true_x, true_y, true_th),
         )
 
 
@@ -162,14 +270,27 @@ class SimWorld:
         self._sonars: dict[RobotModel, SonarArray] = {}
         self.cycle_time: float | None = None
         self.substeps = 0
-        self.time = 0.0
-        self.cycle = 0
+        self.clock_row = np.zeros(1, dtype=np.int64)  # the cycle count, in an array for BatchSim
         self._debt = 0.0  # lock-step time asked for but not yet a whole cycle (s)
         self.lock = threading.RLock()
         self._cycle_done = threading.Condition(self.lock)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.closed = False
+
+    @property
+    def cycle(self) -> int:
+        """Robot cycles since the world was built (or its lone robot was reset)."""
+        return int(self.clock_row[0])
+
+    @cycle.setter
+    def cycle(self, cycles: int) -> None:
+        self.clock_row[0] = cycles
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the world was built (or its lone robot was reset)."""
+        return self.cycle * (self.cycle_time or 0.0)
 
     # ----------------------------------------------------------------- robots
     def add_robot(
@@ -225,7 +346,7 @@ class SimWorld:
             )
             self.robots.append(robot)
             self._fire_sonars()
-            robot.state = robot.build_state()
+            robot.take_snapshot()
             if self.clock == "realtime" and self._thread is None:
                 self._thread = threading.Thread(
                     target=self._run_realtime, name=f"sim-world-{id(self):x}"
@@ -261,8 +382,7 @@ class SimWorld:
             raise ConfigError(f"unknown reset options {unknown}; valid: ['pose', 'random_pose']")
         with self.lock:
             if seed is not None:
-                robot.rng = np.random.default_rng(seed)
-                robot.odometry.reseed(robot.rng)
+                robot.draws.reseed(np.random.default_rng(seed))
             pose = options.get("pose")
             if pose is not None and not isinstance(pose, Pose):
                 raise ConfigError(f"reset option 'pose' must be a Pose, got {pose!r}")
@@ -277,11 +397,10 @@ class SimWorld:
             robot.battery = robot.model.battery
             if len(self.robots) == 1:
                 # A robot alone in its world restarts the clock, so a seeded episode is repeatable.
-                self.time = 0.0
                 self.cycle = 0
                 self._debt = 0.0
             self._fire_sonars([robot])
-            robot.state = robot.build_state()
+            robot.take_snapshot()
             return robot.state
 
     def _place(self, robot: SimRobot, pose: Pose) -> None:
@@ -298,10 +417,11 @@ class SimWorld:
         assert physics is not None
         physics.remove_robot(robot.body)
         try:
-            robot.body = physics.add_robot(robot.model, pose.x, pose.y, math.radians(pose.th))
+            body = physics.add_robot(robot.model, pose.x, pose.y, math.radians(pose.th))
         except PlacementError:
-            robot.body = physics.add_robot(robot.model, *old)
+            robot.replace_body(physics.add_robot(robot.model, *old))
             raise
+        robot.replace_body(body)
 
     def _place_randomly(self, robot: SimRobot) -> None:
         clearance = robot.model.radius + PLACEMENT_CLEARANCE
@@ -329,21 +449,28 @@ class SimWorld:
         assert self.cycle_time is not None and self.physics is not None
         cycle = self.cycle_time
         for robot in self.robots:
+            robot.reserve_draws(self.substeps)
             robot.plan(cycle)
         self.physics.cycle(cycle)
         self.cycle += 1
-        self.time = self.cycle * cycle  # not a running sum: no drift over long runs
         for robot in self.robots:
             robot.count_wheels()
 
     def finish_cycle(self) -> None:
         """The last part of a cycle, after the sonars fired: every robot's state (``lock`` held)."""
         assert self.cycle_time is not None
+        drain = BATTERY_DRAIN * self.cycle_time
+        cycle = self.cycle
         for robot in self.robots:
-            if robot.keepalive:
-                robot.firmware.keep_alive()
-            robot.battery = max(robot.battery - BATTERY_DRAIN * self.cycle_time, 0.0)
-            robot.state = robot.build_state()
+            kernels.end_cycle(
+                robot.snapshot,
+                cycle,
+                robot.firmware.row,
+                robot.odometry.row,
+                robot.body.row,
+                robot.keepalive,
+                drain,
+            )
         if self._thread is not None:
             self._cycle_done.notify_all()
 
@@ -357,14 +484,13 @@ class SimWorld:
             if not robot.firmware.sonar_enabled:
                 continue
             # Each robot's noise comes from its own generator, so robots do not disturb each other.
+            array = robot.sonar_array
             if circles is None:
-                robot.sonar = robot.sonar_array.measure_alone(robot.body.pose, robot.rng)
+                robot.sonar_row[:] = array.measure_alone(robot.body.pose, robot.draws)
                 continue
-            ranges = robot.sonar_array.measure(
-                np.array([robot.body.pose]), robot.rng, circles, robot.slot
-            )[0]
-            ranges.flags.writeable = False
-            robot.sonar = ranges
+            noise = array.draw_noise(robot.draws).reshape(1, -1)
+            pose = np.array([robot.body.pose])
+            robot.sonar_row[:] = array.cast(pose, noise, circles, robot.slot)[0]
 
     def advance(self, seconds: float) -> None:
         """Lock-step only: let ``seconds`` pass, in whole robot cycles (fractions carry over)."""

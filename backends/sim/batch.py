@@ -1,109 +1,157 @@
-"""Many independent simulated robots stepped together, with one batched sonar cast per cycle.
+"""Many independent simulated robots stepped together, each part of a cycle in one compiled call.
 
 A ``BatchSim`` drives N ``SimBackend`` robots, each alone in its own private ``SimWorld`` (its own
 clock, physics space and noise generator), all sharing one static ``World`` (walls and ray-cast
-index), so robot ``i`` behaves exactly as it would on its own. Each cycle every robot's firmware,
-physics and encoders run as in ``SimWorld.step_cycle``; then the sonars of all robots that share
-the walls fire in one ``SonarArray.measure`` call over all their poses, each row's noise drawn
-from that robot's own generator, exactly the draws its world would have made. The two halves of
-the cycle are the world's own ``SimWorld.move_robots`` and ``SimWorld.finish_cycle``.
+index), so robot ``i`` behaves exactly as it would on its own. It keeps the state rows of every
+robot (firmware, odometry, body, random draws, sonar, cycle snapshot; see ``SimRobot.attach``)
+in arrays and runs each part of ``SimWorld.step_cycle`` over all robots in one call of the same
+compiled functions the worlds run one robot at a time: firmware and kinematic motion, then the
+pymunk substeps of the robots near a wall (one by one, in their own spaces), the encoders, one
+sonar cast of all robots, and the cycle's end.
 
-Units: mm, radians for true poses, seconds.
+The worlds must be stepped only through the ``BatchSim`` (and not from other threads) while it
+runs them. Units: mm, radians for true poses, seconds.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import cast
 
 import numpy as np
 
-from amigo_env.models import RobotModel
-from backends.sim.backend import SimBackend, SimRobot
-from backends.sim.sonar import SonarConfig
-
-
-class RowStreams:
-    """Random draws of shape ``(n, k)`` whose row ``i`` comes from generator ``i``.
-
-    ``SonarArray.measure`` takes one generator for a batch of poses; this hands it each robot's
-    own, so a batched reading equals the one each robot's world would have taken alone.
-    """
-
-    def __init__(self, generators: Sequence[np.random.Generator]) -> None:
-        self.generators = generators
-
-    def _rows(self, draw: str, size: tuple[int, int]) -> np.ndarray:
-        rows, cols = size
-        if rows != len(self.generators):
-            raise ValueError(f"{len(self.generators)} generators cannot draw {rows} rows")
-        out = np.empty(size)
-        for i, rng in enumerate(self.generators):
-            out[i] = getattr(rng, draw)(cols)
-        return out
-
-    def standard_normal(self, size: tuple[int, int]) -> np.ndarray:
-        return self._rows("standard_normal", size)
-
-    def random(self, size: tuple[int, int]) -> np.ndarray:
-        return self._rows("random", size)
+from backends.sim import kernels
+from backends.sim.backend import BATTERY_DRAIN, RobotRows, SimBackend
+from backends.sim.odometry import DRAW_BLOCK, NORMALS_PER_STEP
 
 
 class BatchSim:
     """Steps N single-robot simulator backends together.
 
     Args:
-        backends: lock-step ``SimBackend`` handles, each the only robot of its own world. Worlds
-            may share a ``World``; robots sharing its walls, model and sonar model fire their
-            sonars in one batch.
+        backends: lock-step ``SimBackend`` handles, each the only robot of its own world, all
+            with the same walls, robot model, sonar model and cycle.
 
     Raises:
-        ValueError: a backend shares its world with another robot or runs the realtime clock.
+        ValueError: a backend shares its world with another robot, runs the realtime clock, or
+            differs from the first in walls, model, sonar model or cycle.
     """
 
     def __init__(self, backends: Sequence[SimBackend]) -> None:
-        for i, backend in enumerate(backends):
-            if len(backend.sim.robots) != 1 or backend.sim.clock != "lockstep":
+        self.backends = list(backends)
+        first = self.backends[0]
+        for i, backend in enumerate(self.backends):
+            sim = backend.sim
+            if len(sim.robots) != 1 or sim.clock != "lockstep":
                 raise ValueError(
                     f"backend {i} must be alone in a lockstep world, got "
-                    f"{len(backend.sim.robots)} robots on the {backend.sim.clock!r} clock"
+                    f"{len(sim.robots)} robots on the {sim.clock!r} clock"
                 )
-        self.backends = list(backends)
-        # Robots with the same walls, model and beam model cast their sonars in one batch.
-        kinds: dict[tuple[int, RobotModel, SonarConfig], int] = {}
-        self._kind = [
-            kinds.setdefault((id(array.geometry), array.model, array.config), len(kinds))
-            for array in (backend.robot.sonar_array for backend in self.backends)
-        ]
+            robot, model = backend.robot, first.robot.sonar_array
+            if (
+                robot.sonar_array.geometry is not model.geometry
+                or robot.model != first.robot.model
+                or robot.sonar_array.config != model.config
+                or (sim.cycle_time, sim.substeps) != (first.sim.cycle_time, first.sim.substeps)
+            ):
+                raise ValueError(
+                    f"backend {i} differs from backend 0 in walls, robot model, sonar model "
+                    "or cycle; a BatchSim steps robots of one kind"
+                )
+        self.robots = [backend.robot for backend in self.backends]
+        self.sonar_array = first.robot.sonar_array
+        assert first.sim.cycle_time is not None
+        self.cycle_time = first.sim.cycle_time
+        self.substeps = first.sim.substeps
+        n = len(self.backends)
+        sonars = first.robot.model.sonar_count
+        self.firmware = np.zeros((n, len(kernels.FIRMWARE_COLUMNS)))
+        self.odometry = np.zeros((n, len(kernels.ODOMETRY_COLUMNS)))
+        self.body = np.zeros((n, len(kernels.BODY_COLUMNS)))
+        self.travel = np.zeros((n, max(self.substeps, 1), 2))
+        self.normals = np.zeros((n, DRAW_BLOCK))
+        self.uniforms = np.zeros((n, DRAW_BLOCK))
+        self.cursor = np.zeros((n, 2), dtype=np.int64)
+        self.sonar = np.zeros((n, sonars))
+        self.snapshot = np.zeros((n, len(kernels.SNAPSHOT_COLUMNS)))
+        self.clocks = np.zeros(n, dtype=np.int64)
+        self.keepalive = np.array([robot.keepalive for robot in self.robots])
+        for i, (backend, robot) in enumerate(zip(self.backends, self.robots, strict=True)):
+            robot.attach(
+                RobotRows(
+                    self.firmware[i],
+                    self.odometry[i],
+                    self.body[i],
+                    self.travel[i],
+                    self.normals[i],
+                    self.uniforms[i],
+                    self.cursor[i],
+                    self.sonar[i],
+                    self.snapshot[i],
+                )
+            )
+            self.clocks[i] = backend.sim.cycle
+            backend.sim.clock_row = self.clocks[i : i + 1]
+        self._changed = np.empty(n, dtype=np.int64)
+        self._dynamic = np.empty(n, dtype=np.int64)
+        dropout = self.sonar_array.config.dropout
+        self._draws_needed = (
+            NORMALS_PER_STEP * self.substeps + sonars,
+            sonars if dropout > 0.0 else 0,
+        )
 
     def __len__(self) -> int:
         return len(self.backends)
 
     def step_cycle(self, rows: Sequence[int] | np.ndarray) -> None:
-        """Advance the worlds of ``rows`` by one robot cycle each (the others stand still)."""
-        groups: dict[int, list[SimRobot]] = {}
-        for i in rows:
-            sim = self.backends[i].sim
-            with sim.lock:
-                sim._check_open()
-                sim.move_robots()
-            robot = self.backends[i].robot
-            if robot.firmware.sonar_enabled:
-                groups.setdefault(self._kind[i], []).append(robot)
-        for group in groups.values():
-            fire_sonars(group)
-        for i in rows:
-            sim = self.backends[i].sim
-            with sim.lock:
-                sim.finish_cycle()
+        """Advance the worlds of ``rows`` by one robot cycle each; the others stand still."""
+        rows = np.asarray(rows, dtype=np.int64)
+        cycle = self.cycle_time
+        normals, uniforms = self._draws_needed
+        cursor = self.cursor[rows]
+        low = (cursor[:, 0] > DRAW_BLOCK - normals) | (cursor[:, 1] > DRAW_BLOCK - uniforms)
+        for r in rows[low].tolist():
+            self.robots[r].draws.reserve(normals, uniforms)
 
+        table, grid, csr = self.sonar_array.geometry.index
+        n_changed, n_dynamic = kernels.batch_plan(
+            rows,
+            self.firmware,
+            self.odometry,
+            self.body,
+            self.travel,
+            cycle,
+            table,
+            grid,
+            csr,
+            self._changed,
+            self._dynamic,
+        )
+        for r in self._changed[:n_changed].tolist():
+            body = self.robots[r].body
+            body._set_traction(not body.enabled)
+        for r in self._dynamic[:n_dynamic].tolist():
+            physics = self.backends[r].sim.physics
+            assert physics is not None
+            physics.dynamic_cycle(cycle)
+        kernels.batch_count(
+            rows, self.odometry, self.body, self.travel, self.normals, self.cursor, self.clocks
+        )
 
-def fire_sonars(robots: Sequence[SimRobot]) -> None:
-    """New sonar readings for robots that share one ``SonarArray`` setup, in one cast."""
-    array = robots[0].sonar_array
-    poses = np.array([robot.body.pose for robot in robots])
-    streams = cast(np.random.Generator, RowStreams([robot.rng for robot in robots]))
-    readings = array.measure(poses, streams)
-    readings.flags.writeable = False
-    for robot, ranges in zip(robots, readings, strict=True):
-        robot.sonar = ranges
+        listening = rows[self.firmware[rows, kernels.FW_SONAR] == 1.0]
+        if len(listening):
+            noise = np.empty((len(listening), self.sonar.shape[1]))
+            dropout = self.sonar_array.config.dropout
+            kernels.batch_noise(listening, self.normals, self.uniforms, self.cursor, dropout, noise)
+            poses = self.body[listening, : kernels.BD_TH + 1]
+            self.sonar[listening] = self.sonar_array.cast(poses, noise)
+
+        kernels.batch_end(
+            rows,
+            self.snapshot,
+            self.clocks,
+            self.firmware,
+            self.odometry,
+            self.body,
+            self.keepalive,
+            BATTERY_DRAIN * cycle,
+        )

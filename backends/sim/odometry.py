@@ -10,13 +10,14 @@ it drifts away from the true pose the way real odometry does (the thesis's figur
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from amigo_env.errors import ConfigError
 from amigo_env.models import RobotModel
+from backends.sim import kernels
+from backends.sim.kernels import OD_LEFT_TICKS, OD_RIGHT_TICKS, OD_TH, OD_X, OD_Y
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,11 +101,77 @@ def get_odometry_noise(noise: str | OdometryNoise) -> OdometryNoise:
         ) from None
 
 
-_NORMAL_BLOCK = 256
+DRAW_BLOCK = 1024
+"""Random draws a robot takes from its generator at a time."""
+
+NORMALS_PER_STEP = 3
+"""Normal draws the slip noise takes at most per counted step."""
+
+
+class Draws:
+    """One robot's standard normal and uniform draws, taken from its generator in blocks.
+
+    Consumers (odometry slip, sonar noise) take draws in order from ``normals[cursor[0]:]`` and
+    ``uniforms[cursor[1]:]``. Before a cycle, ``reserve`` makes sure the cycle's draws are
+    there: a block with fewer left is dropped and a fresh one drawn, so the draws depend on the
+    generator alone, whoever asks. A simulator of many robots keeps the blocks in arrays of all
+    its robots (``attach``).
+    """
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.normals = np.empty(DRAW_BLOCK)
+        self.uniforms = np.empty(DRAW_BLOCK)
+        self.cursor = np.full(2, DRAW_BLOCK, dtype=np.int64)  # both blocks used up
+
+    def attach(self, normals: np.ndarray, uniforms: np.ndarray, cursor: np.ndarray) -> None:
+        """Keep the blocks in these rows (of many-robot arrays) from now on."""
+        normals[:] = self.normals
+        uniforms[:] = self.uniforms
+        cursor[:] = self.cursor
+        self.normals, self.uniforms, self.cursor = normals, uniforms, cursor
+
+    def reseed(self, rng: np.random.Generator) -> None:
+        """Draw from ``rng`` from now on, dropping any draws left from the old generator."""
+        self.rng = rng
+        self.cursor[:] = DRAW_BLOCK
+
+    def reserve(self, normals: int, uniforms: int) -> None:
+        """Make sure at least this many normal and uniform draws are left."""
+        cursor = self.cursor
+        if cursor[0] > DRAW_BLOCK - normals:
+            self.rng.standard_normal(out=self.normals)
+            cursor[0] = 0
+        if cursor[1] > DRAW_BLOCK - uniforms:
+            self.rng.random(out=self.uniforms)
+            cursor[1] = 0
+
+
+def _counter(column: int, doc: str) -> property:
+    def get(self: Odometry) -> int:
+        return int(self.row[column])
+
+    return property(get, doc=doc)
+
+
+def _coordinate(column: int, doc: str) -> property:
+    def get(self: Odometry) -> float:
+        return float(self.row[column])
+
+    return property(get, doc=doc)
 
 
 class Odometry:
     """Encoder counting and dead reckoning for one robot.
+
+    Its state is one float row (``row``, laid out as ``kernels.ODOMETRY_COLUMNS``), counted by
+    the compiled ``kernels.odometry_count``; a simulator of many robots keeps the rows of all its
+    robots in one array.
+
+    Args:
+        model: the robot (encoder resolution, wheel base).
+        noise: the odometry error model.
+        draws: where slip noise comes from (a generator, or a robot's ``Draws``).
 
     Attributes:
         x, y: believed position (mm) in the raw odometry frame.
@@ -112,83 +179,53 @@ class Odometry:
         left_ticks, right_ticks: encoder counters.
     """
 
-    def __init__(self, model: RobotModel, noise: OdometryNoise, rng: np.random.Generator) -> None:
+    x = _coordinate(OD_X, "Believed x (mm).")
+    y = _coordinate(OD_Y, "Believed y (mm).")
+    th = _coordinate(OD_TH, "Believed heading (rad, unwrapped).")
+    left_ticks = _counter(OD_LEFT_TICKS, "Left encoder count.")
+    right_ticks = _counter(OD_RIGHT_TICKS, "Right encoder count.")
+
+    def __init__(
+        self, model: RobotModel, noise: OdometryNoise, draws: np.random.Generator | Draws
+    ) -> None:
         self.noise = noise
-        self.rng = rng
-        self._ticks_per_mm = model.ticks_per_mm
+        self.draws = draws if isinstance(draws, Draws) else Draws(draws)
         scale = 1.0 + noise.wheel_diameter_error
+        o = self.row = np.zeros(len(kernels.ODOMETRY_COLUMNS))
         # Believed mm per tick of each wheel.
-        self._left_mm = scale * (1.0 + noise.wheel_mismatch / 2.0) / self._ticks_per_mm
-        self._right_mm = scale * (1.0 - noise.wheel_mismatch / 2.0) / self._ticks_per_mm
-        self._base = model.wheel_base * (1.0 + noise.wheel_base_error)
-        self._slip_mm = noise.slip_per_mm > 0.0
-        self._slip_rad = noise.slip_per_rad > 0.0
-        # Normal draws are taken from ``rng`` in blocks (one call per block, not per step).
-        self._normals: list[float] = []
-        self._next = 0
+        o[kernels.OD_LEFT_MM] = scale * (1.0 + noise.wheel_mismatch / 2.0) / model.ticks_per_mm
+        o[kernels.OD_RIGHT_MM] = scale * (1.0 - noise.wheel_mismatch / 2.0) / model.ticks_per_mm
+        o[kernels.OD_BASE] = model.wheel_base * (1.0 + noise.wheel_base_error)
+        o[kernels.OD_TICKS_PER_MM] = model.ticks_per_mm
+        o[kernels.OD_SLIP_MM] = noise.slip_per_mm
+        o[kernels.OD_SLIP_RAD] = noise.slip_per_rad
         self.reset()
+
+    def attach(self, row: np.ndarray) -> None:
+        """Keep the state in ``row`` (a row of a many-robot array) from now on."""
+        row[:] = self.row
+        self.row = row
 
     def reset(self) -> None:
         """Pose and counters to zero (SETO)."""
-        self.x = 0.0
-        self.y = 0.0
-        self.th = 0.0
-        self.left_ticks = 0
-        self.right_ticks = 0
-        self._left_rest = 0.0
-        self._right_rest = 0.0
+        self.row[: kernels.OD_LEFT_MM] = 0.0
 
     def update(self, left_mm: float, right_mm: float) -> None:
         """Count one step's true wheel travel (mm, signed) and integrate the believed pose."""
-        self.count(((left_mm, right_mm),))
+        self.count(np.array([(left_mm, right_mm)]))
 
-    def count(self, travel: Sequence[tuple[float, float]]) -> None:
-        """``update`` for each step's (left, right) travel (mm) in turn, in one call."""
-        noise = self.noise
-        slip_mm, slip_rad = noise.slip_per_mm, noise.slip_per_rad
-        ticks_per_mm = self._ticks_per_mm
-        left_rest, right_rest = self._left_rest, self._right_rest
-        x, y, th = self.x, self.y, self.th
-        for left_mm, right_mm in travel:
-            if self._slip_mm:
-                left_mm += self._normal() * math.sqrt(slip_mm * abs(left_mm))
-                right_mm += self._normal() * math.sqrt(slip_mm * abs(right_mm))
-            left = left_rest + left_mm * ticks_per_mm
-            right = right_rest + right_mm * ticks_per_mm
-            left_ticks = round(left)
-            right_ticks = round(right)
-            left_rest = left - left_ticks
-            right_rest = right - right_ticks
-            self.left_ticks += left_ticks
-            self.right_ticks += right_ticks
-            dl = left_ticks * self._left_mm
-            dr = right_ticks * self._right_mm
-            ds = (dl + dr) / 2.0
-            dth = (dr - dl) / self._base
-            if self._slip_rad and dth != 0.0:
-                dth += self._normal() * math.sqrt(slip_rad * abs(dth))
-            mid = th + dth / 2.0
-            x += ds * math.cos(mid)
-            y += ds * math.sin(mid)
-            th += dth
-        self._left_rest, self._right_rest = left_rest, right_rest
-        self.x, self.y, self.th = x, y, th
-
-    def _normal(self) -> float:
-        if self._next == len(self._normals):
-            self._normals = self.rng.standard_normal(_NORMAL_BLOCK).tolist()
-            self._next = 0
-        value = self._normals[self._next]
-        self._next += 1
-        return value
+    def count(self, travel: np.ndarray) -> None:
+        """``update`` for each step's (left, right) travel (mm), rows of ``(k, 2)``, in turn."""
+        steps = len(travel)
+        draws = self.draws
+        draws.reserve(NORMALS_PER_STEP * steps, 0)
+        kernels.odometry_count(self.row, travel, steps, draws.normals, draws.cursor)
 
     def reseed(self, rng: np.random.Generator) -> None:
         """Draw from ``rng`` from now on, dropping any draws buffered from the old generator."""
-        self.rng = rng
-        self._normals = []
-        self._next = 0
+        self.draws.reseed(rng)
 
     @property
     def th_deg(self) -> float:
         """Believed heading in degrees, in [-180, 180)."""
-        return (math.degrees(self.th) + 180.0) % 360.0 - 180.0
+        return float(kernels.odometry_th_deg(self.row))

@@ -31,10 +31,34 @@ from pymunk._chipmunk import lib as _cp
 
 from amigo_env.errors import PlacementError
 from amigo_env.models import RobotModel
+from backends.sim import kernels
 from backends.sim.geometry import Geometry
+from backends.sim.kernels import (
+    BD_ENABLED,
+    BD_LEFT_STALLED,
+    BD_LEFT_VEL,
+    BD_RIGHT_STALLED,
+    BD_RIGHT_VEL,
+    BD_STEPS,
+    BD_SYNCED,
+    FREE_MARGIN,
+    STALL_MIN_SPEED,
+    STALL_RATIO,
+    STALL_TIME,
+    WALL_RADIUS,
+)
 
-WALL_RADIUS = 1.0
-"""Half-thickness of the physical walls (mm); the sonar sees the segment's centre line."""
+__all__ = [
+    "FREE_MARGIN",
+    "STALL_MIN_SPEED",
+    "STALL_RATIO",
+    "STALL_TIME",
+    "WALL_RADIUS",
+    "Physics",
+    "RobotBody",
+    "footprint",
+    "sonar_circle",
+]
 
 TRACTION_ACCEL = 10_000.0
 """Largest linear acceleration the motors can give the robot's own mass (mm/s^2): their push."""
@@ -47,18 +71,6 @@ FRICTION_ACCEL = 300.0
 
 FRICTION_ROT_ACCEL = 3.0
 """Rotational rolling friction (rad/s^2)."""
-
-STALL_RATIO = 0.5
-"""A wheel turning slower than this fraction of its commanded speed is being held back."""
-
-STALL_MIN_SPEED = 20.0
-"""Commanded wheel speeds below this (mm/s) never count as a stall."""
-
-STALL_TIME = 0.2
-"""How long a wheel must be held back before its stall flag is set (s)."""
-
-FREE_MARGIN = 20.0
-"""Distance (mm) a kinematic cycle keeps from walls and robots beyond the worst-case reach."""
 
 _CORNER = 0.35
 """Fraction of the half-width cut off each footprint corner (the AmigoBot's body is rounded)."""
@@ -93,20 +105,18 @@ def sonar_circle(model: RobotModel) -> tuple[float, float]:
 class RobotBody:
     """One robot in the physics world.
 
-    Its true pose is kept here (``pose``) and pushed to the pymunk body only when a cycle needs the
-    dynamics, so kinematic cycles cost no pymunk calls at all.
+    Its motion state is one float row (``row``, laid out as ``kernels.BODY_COLUMNS``) and its
+    last cycle's wheel travel the array ``travel_steps``; a simulator of many robots keeps them in
+    arrays of all its robots. The true pose is pushed to the pymunk body only when a cycle needs
+    the dynamics, so kinematic cycles cost no pymunk calls at all.
 
     Attributes:
         model: the robot description.
         reach_radius: radius (mm) of the circle around the axle that holds the whole footprint.
-        left_vel / right_vel: actual wheel speeds over the last step (mm/s).
-        travel: the actual (left, right) wheel travel (mm) of each step of the last cycle.
-        left_stalled / right_stalled: the wheel has been held back for ``STALL_TIME``.
     """
 
-    def __init__(self, space: pymunk.Space, model: RobotModel) -> None:
+    def __init__(self, space: pymunk.Space, model: RobotModel, substeps: int) -> None:
         self.model = model
-        self._half_base = model.wheel_base / 2.0
         vertices = footprint(model)
         self.reach_radius = max(math.hypot(x, y) for x, y in vertices)
         moment = pymunk.moment_for_poly(model.mass, vertices)
@@ -139,14 +149,24 @@ class RobotBody:
         self._drive_torque = moment * TRACTION_ROT_ACCEL
         self._body_ptr = self.body._body
         self._control_ptr = self.control._body
+        self.row = np.zeros(len(kernels.BODY_COLUMNS))
+        self.travel_steps = np.zeros((max(substeps, 1), 2))
+        self.row[kernels.BD_REACH_RADIUS] = self.reach_radius
+        self.row[kernels.BD_HALF_BASE] = model.wheel_base / 2.0
+        self.row[kernels.BD_CLEAR_X] = self.row[kernels.BD_CLEAR_Y] = math.nan
         self.enabled = True
         self._set_traction(True)
-        self._clear_x = self._clear_y = math.nan  # where the wall clearance was last measured
-        self._clearance = 0.0
         self.place(0.0, 0.0, 0.0)
+
+    def attach(self, row: np.ndarray, travel_steps: np.ndarray) -> None:
+        """Keep the state in ``row`` and ``travel_steps`` (of many-robot arrays) from now on."""
+        row[:] = self.row
+        travel_steps[: len(self.travel_steps)] = self.travel_steps
+        self.row, self.travel_steps = row, travel_steps
 
     def _set_traction(self, enabled: bool) -> None:
         self.enabled = enabled
+        self.row[BD_ENABLED] = float(enabled)
         # Motors off: the wheels roll freely, only friction acts.
         self._pivot.max_force = self._drive_force if enabled else 0.0
         self._gear.max_force = self._drive_torque if enabled else 0.0
@@ -154,133 +174,91 @@ class RobotBody:
     @property
     def pose(self) -> tuple[float, float, float]:
         """True pose (x mm, y mm, th rad unwrapped) at the end of the last cycle."""
-        return self._x, self._y, self._th
+        x, y, th = self.row[:3].tolist()
+        return x, y, th
+
+    @property
+    def left_vel(self) -> float:
+        """Actual left wheel speed over the last step (mm/s)."""
+        return float(self.row[BD_LEFT_VEL])
+
+    @property
+    def right_vel(self) -> float:
+        """Actual right wheel speed over the last step (mm/s)."""
+        return float(self.row[BD_RIGHT_VEL])
+
+    @property
+    def left_stalled(self) -> bool:
+        """The left wheel has been held back for ``STALL_TIME``."""
+        return bool(self.row[BD_LEFT_STALLED])
+
+    @property
+    def right_stalled(self) -> bool:
+        """The right wheel has been held back for ``STALL_TIME``."""
+        return bool(self.row[BD_RIGHT_STALLED])
+
+    @property
+    def travel(self) -> np.ndarray:
+        """The actual (left, right) wheel travel (mm) of each step of the last cycle."""
+        return self.travel_steps[: int(self.row[BD_STEPS])]
 
     def place(self, x: float, y: float, th: float) -> None:
         """Put the robot at rest at (x mm, y mm, th rad); clears setpoints and stall state."""
-        self._x, self._y, self._th = x, y, th
-        self._left_from = self._right_from = 0.0
-        self._left_to = self._right_to = 0.0
-        self.travel: list[tuple[float, float]] = []
-        self.left_vel = self.right_vel = 0.0
-        self.left_stalled = self.right_stalled = False
-        self._left_held = self._right_held = 0.0
-        self._left_cmd = self._right_cmd = 0.0
-        self._w_next = 0.0
-        self._pending = (0.0, 0.0)
+        b = self.row
+        # The wall clearance stays valid where it was measured; the constants stay.
+        kept = b[kernels.BD_ENABLED :].copy()
+        b[:] = 0.0
+        b[kernels.BD_ENABLED :] = kept
+        b[kernels.BD_X], b[kernels.BD_Y], b[kernels.BD_TH] = x, y, th
         self.sync()
 
     def sync(self) -> None:
         """Push the true pose and the motion about to happen to the pymunk bodies."""
         body, control = self._body_ptr, self._control_ptr
-        _cp.cpBodySetPosition(body, (self._x, self._y))
-        _cp.cpBodySetAngle(body, self._th)
-        # pymunk moves a body with the velocity solved in the previous step: give it the velocity
-        # of the first substep's setpoint, as if it had been driving in substeps all along.
-        v = (self._left_from + self._right_from) / 2.0
-        w = (self._right_from - self._left_from) / (2.0 * self._half_base)
-        velocity = (v * math.cos(self._th), v * math.sin(self._th))
-        _cp.cpBodySetVelocity(body, velocity)
+        vx, vy, w = kernels.body_sync(self.row)
+        x, y, th = self.pose
+        _cp.cpBodySetPosition(body, (x, y))
+        _cp.cpBodySetAngle(body, th)
+        _cp.cpBodySetVelocity(body, (vx, vy))
         _cp.cpBodySetAngularVelocity(body, w)
-        _cp.cpBodySetVelocity(control, velocity)
+        _cp.cpBodySetVelocity(control, (vx, vy))
         _cp.cpBodySetAngularVelocity(control, w)
-        self._left_cmd, self._right_cmd = self._left_from, self._right_from
-        self._w_next = w
 
     def set_setpoints(self, left: float, right: float, enabled: bool) -> None:
         """The wheel speeds (mm/s) the firmware asks for at the end of the coming cycle."""
-        self._left_from, self._right_from = self._left_to, self._right_to
-        self._left_to, self._right_to = left, right
+        kernels.body_set_setpoints(self.row, left, right)
         if enabled != self.enabled:
             self._set_traction(enabled)
 
     def reach(self, cycle: float) -> float:
         """The farthest (mm) any point of the body can travel in the coming cycle."""
-        speed = max(
-            abs(self._left_from), abs(self._right_from), abs(self._left_to), abs(self._right_to)
-        )
-        return speed * cycle
+        return float(kernels.body_reach(self.row, cycle))
 
-    def moving_freely(self) -> bool:
-        """The robot follows its setpoints without dynamics: motors on, or off and at rest."""
-        if self.enabled:
-            return True
-        # Motors off, it coasts until friction stops it (exactly: the joint's impulse is clamped).
-        return self.left_vel == self.right_vel == 0.0
-
-    def clear_of_walls(self, geometry: Geometry, cycle: float) -> bool:
-        """No wall within reach in the coming cycle (measuring the clearance only when needed)."""
-        need = self.reach_radius + self.reach(cycle) + FREE_MARGIN + WALL_RADIUS
-        moved = math.hypot(self._x - self._clear_x, self._y - self._clear_y)
-        if not self._clearance - moved >= need:  # also true for a NaN distance
-            self._clearance = geometry.clearance((self._x, self._y))
-            self._clear_x, self._clear_y = self._x, self._y
-            moved = 0.0
-        return self._clearance - moved >= need
+    def free(self, geometry: Geometry, cycle: float) -> bool:
+        """The body can follow its setpoints in the coming cycle without the dynamics: its
+        motors are on (or off and it is at rest) and no wall is within reach."""
+        table, grid, csr = geometry.index
+        return bool(kernels.body_free(self.row, cycle, table, grid, csr))
 
     def kinematic_cycle(self, cycle: float) -> None:
-        """Follow the ramped setpoints exactly for one cycle (nothing within reach).
+        """Follow the ramped setpoints exactly for one cycle (see ``free``)."""
+        kernels.body_kinematic(self.row, self.travel_steps, cycle)
 
-        A robot with its motors off is at rest here (see ``moving_freely``) and stays so.
-        """
-        left = right = 0.0
-        if self.enabled:
-            left = (self._left_from + self._left_to) / 2.0 * cycle
-            right = (self._right_from + self._right_to) / 2.0 * cycle
-        ds = (left + right) / 2.0
-        dth = (right - left) / (2.0 * self._half_base)
-        mid = self._th + dth / 2.0
-        self._x += ds * math.cos(mid)
-        self._y += ds * math.sin(mid)
-        self._th += dth
-        self.travel = [(left, right)]
-        self.left_vel, self.right_vel = left / cycle, right / cycle
-        self._left_held = self._right_held = 0.0
-        self.left_stalled = self.right_stalled = False
+    def start_dynamics(self) -> None:
+        """Begin a cycle of physics steps: no wheel travel booked yet."""
+        self.row[BD_STEPS] = 0.0
 
     def drive(self, fraction: float, dt: float) -> None:
         """Set the control body for the substep centred at ``fraction`` of the cycle."""
-        left = self._left_from + (self._left_to - self._left_from) * fraction
-        right = self._right_from + (self._right_to - self._right_from) * fraction
-        v = (left + right) / 2.0
-        w = (right - left) / (2.0 * self._half_base)
-        # These velocities move the robot in the step after the coming one (see ``sync``); head
-        # along that step's mid heading, so its chord matches the arc the wheels drive.
-        mid = self._th + self._w_next * dt + w * dt / 2.0
-        self._w_next = w
-        _cp.cpBodySetVelocity(self._control_ptr, (v * math.cos(mid), v * math.sin(mid)))
+        vx, vy, w = kernels.body_drive(self.row, fraction, dt)
+        _cp.cpBodySetVelocity(self._control_ptr, (vx, vy))
         _cp.cpBodySetAngularVelocity(self._control_ptr, w)
-        self._pending = (left, right)
 
     def measure(self, dt: float) -> None:
         """Read the body's motion over the step just taken: wheel travel, speeds, stall flags."""
         position = _cp.cpBodyGetPosition(self._body_ptr)
-        x, y = position.x, position.y
         th = _cp.cpBodyGetAngle(self._body_ptr)
-        dx, dy, dth = x - self._x, y - self._y, th - self._th
-        self._x, self._y, self._th = x, y, th
-        mid = th - dth / 2.0
-        ds = dx * math.cos(mid) + dy * math.sin(mid)
-        turn = dth * self._half_base
-        left = ds - turn
-        right = ds + turn
-        self.travel.append((left, right))
-        self.left_vel, self.right_vel = left / dt, right / dt
-        # This step moved with the setpoints of the previous ``drive``.
-        self._left_held = _held(self._left_cmd, self.left_vel, self._left_held, dt)
-        self._right_held = _held(self._right_cmd, self.right_vel, self._right_held, dt)
-        self._left_cmd, self._right_cmd = self._pending
-        self.left_stalled = self._left_held >= STALL_TIME
-        self.right_stalled = self._right_held >= STALL_TIME
-
-
-def _held(command: float, actual: float, held: float, dt: float) -> float:
-    """Time (s) a wheel has been held back, after one more step."""
-    if abs(command) < STALL_MIN_SPEED:
-        return 0.0
-    if actual * math.copysign(1.0, command) < STALL_RATIO * abs(command):
-        return held + dt
-    return 0.0
+        kernels.body_measure(self.row, self.travel_steps, position.x, position.y, th, dt)
 
 
 class Physics:
@@ -305,7 +283,6 @@ class Physics:
             wall.friction = 0.3
         self.space.add(*walls)
         self.robots: list[RobotBody] = []
-        self._synced = True
         self.dynamic_cycles = 0
         """Cycles that needed the dynamics (the rest were kinematic)."""
 
@@ -316,7 +293,7 @@ class Physics:
             PlacementError: the pose is outside the walls' bounds or the body overlaps a wall or
                 another robot.
         """
-        robot = RobotBody(self.space, model)
+        robot = RobotBody(self.space, model, self.substeps)
         self.space.add(*robot.parts)
         self.robots.append(robot)
         try:
@@ -359,16 +336,15 @@ class Physics:
             )
 
     def _sync(self) -> None:
-        if not self._synced:
-            for robot in self.robots:
+        for robot in self.robots:
+            if robot.row[BD_SYNCED] == 0.0:
                 robot.sync()
-            self._synced = True
 
     def _free(self, cycle: float) -> bool:
         """No robot can touch a wall or another robot in the coming cycle."""
         robots = self.robots
         for robot in robots:
-            if not (robot.moving_freely() and robot.clear_of_walls(self.geometry, cycle)):
+            if not robot.free(self.geometry, cycle):
                 return False
         if len(robots) == 1:
             return True
@@ -386,8 +362,11 @@ class Physics:
         if self._free(cycle):
             for robot in self.robots:
                 robot.kinematic_cycle(cycle)
-            self._synced = False
             return
+        self.dynamic_cycle(cycle)
+
+    def dynamic_cycle(self, cycle: float) -> None:
+        """A cycle of physics substeps for every robot."""
         self._sync()
         self.dynamic_cycles += 1
         n = self.substeps
@@ -395,7 +374,7 @@ class Physics:
         robots = self.robots
         space = self.space._space
         for robot in robots:
-            robot.travel = []
+            robot.start_dynamics()
         for k in range(n):
             fraction = (k + 0.5) / n
             for robot in robots:

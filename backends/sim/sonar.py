@@ -19,6 +19,7 @@ import numpy as np
 from amigo_env.models import RobotModel
 from backends.sim import kernels
 from backends.sim.geometry import Geometry, as_rows
+from backends.sim.odometry import Draws
 
 
 @dataclass(frozen=True)
@@ -98,23 +99,25 @@ class SonarArray:
         # is compiled without ``nogil``), so no two measurements share it at once.
         self._subset = np.empty(len(geometry.index[0]), dtype=np.int64)
         self._one_pose = np.empty((1, 3))
-        self._one_noise = np.empty((1, len(self._mounts)))
 
     @property
     def count(self) -> int:
         """Number of transducers."""
         return len(self._mounts)
 
-    def measure_alone(
-        self, pose: tuple[float, float, float], rng: np.random.Generator
-    ) -> np.ndarray:
-        """``measure(np.array([pose]), rng)[0]``, read-only: one robot among the walls only,
-        with the same draws, at less cost per call (the simulator measures every cycle)."""
+    def draw_noise(self, draws: Draws) -> np.ndarray:
+        """One cycle's noise ``(n_sonars,)`` from a robot's ``Draws`` (NaN: a missed echo)."""
+        count = len(self._mounts)
+        draws.reserve(count, count if self.config.dropout > 0.0 else 0)
+        noise = np.empty(count)
+        kernels.take_noise(draws.normals, draws.uniforms, draws.cursor, self.config.dropout, noise)
+        return noise
+
+    def measure_alone(self, pose: tuple[float, float, float], draws: Draws) -> np.ndarray:
+        """The readings of one robot among the walls only, read-only, its noise from ``draws``
+        (``cast`` with less work per call: the simulator measures every cycle)."""
         self._one_pose[0] = pose
-        noise = self._one_noise
-        rng.standard_normal(out=noise)
-        if self.config.dropout > 0.0:
-            noise[rng.random(noise.shape) < self.config.dropout] = np.nan
+        noise = self.draw_noise(draws).reshape(1, -1)
         readings = np.empty(noise.shape)
         empty = self._no_circles
         bad = self._cast(readings, self._one_pose, noise, empty, self._no_exclude, empty, empty)
@@ -137,8 +140,33 @@ class SonarArray:
             poses: ``(N, 3)`` true poses ``x mm, y mm, th rad`` (or one ``(3,)`` pose).
             rng: the source of all randomness: same generator state, same readings. Each call
                 draws ``rng.standard_normal((N, n_sonars))`` and then, with dropout,
-                ``rng.random((N, n_sonars))``, nothing else, so a stand-in that draws row ``i``
-                from robot ``i``'s own generator batches robots reproducibly.
+                ``rng.random((N, n_sonars))``, nothing else.
+            circles, exclude: as for ``cast``.
+
+        Returns:
+            ``(N, n_sonars)`` ranges (mm), clipped to ``[sonar_min_range, sonar_max_range]``;
+            ``sonar_max_range`` where no echo returned.
+        """
+        poses = self._as_poses(poses)
+        shape = (len(poses), len(self._mounts))
+        noise = rng.standard_normal(shape)
+        if self.config.dropout > 0.0:
+            noise[rng.random(shape) < self.config.dropout] = np.nan
+        return self.cast(poses, noise, circles, exclude)
+
+    def cast(
+        self,
+        poses: np.ndarray,
+        noise: np.ndarray,
+        circles: np.ndarray | None = None,
+        exclude: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One reading of every transducer of N robots with the given noise.
+
+        Args:
+            poses: ``(N, 3)`` true poses ``x mm, y mm, th rad`` (or one ``(3,)`` pose).
+            noise: ``(N, n_sonars)`` standard normal draws scaling each reading's error; NaN
+                is a missed echo.
             circles: ``(k, 3)`` round obstacles ``x y radius`` (mm) the rays also hit, for
                 example all robots of a world.
             exclude: ``(N,)`` index into ``circles`` of each robot's own body, which its
@@ -147,9 +175,38 @@ class SonarArray:
                 this, a ray starting inside a circle never sees that circle.
 
         Returns:
-            ``(N, n_sonars)`` ranges (mm), clipped to ``[sonar_min_range, sonar_max_range]``;
-            ``sonar_max_range`` where no echo returned.
+            ``(N, n_sonars)`` ranges (mm), as ``measure``.
         """
+        poses = self._as_poses(poses)
+        n_robots = len(poses)
+        shape = (n_robots, len(self._mounts))
+        noise = np.ascontiguousarray(noise, dtype=np.float64)
+        if noise.shape != shape:
+            raise ValueError(f"noise must have shape {shape}, got {noise.shape}")
+        if circles is None:
+            circles = near = in_cone = self._no_circles  # empty: nothing is written to them
+        else:
+            circles = as_rows("circles", circles, 3)
+            near, in_cone = np.empty_like(circles), np.empty_like(circles)
+        if exclude is None:
+            exclude = self._no_exclude
+        else:
+            exclude = np.ascontiguousarray(exclude, dtype=np.int64).reshape(-1)
+            if exclude.shape != (n_robots,):
+                raise ValueError(f"exclude must have shape ({n_robots},), got {exclude.shape}")
+        readings = np.empty(shape)
+        bad = self._cast(readings, poses, noise, circles, exclude, near, in_cone)
+        if bad >= n_robots:
+            row = bad - n_robots
+            raise ValueError(
+                f"exclude[{row}] = {exclude[row]} is not a circle index in [-1, {len(circles)})"
+            )
+        if bad >= 0:
+            raise ValueError(f"poses must be finite, got row {bad}: {poses[bad].tolist()}")
+        return readings
+
+    @staticmethod
+    def _as_poses(poses: np.ndarray) -> np.ndarray:
         if not (
             type(poses) is np.ndarray
             and poses.dtype == np.float64
@@ -162,32 +219,7 @@ class SonarArray:
                 poses = poses.reshape(1, 3)
             if poses.ndim != 2 or poses.shape[1] != 3:
                 raise ValueError(f"poses must have shape (N, 3), got {poses.shape}")
-        n_robots = len(poses)
-        if circles is None:
-            circles = near = in_cone = self._no_circles  # empty: nothing is written to them
-        else:
-            circles = as_rows("circles", circles, 3)
-            near, in_cone = np.empty_like(circles), np.empty_like(circles)
-        if exclude is None:
-            exclude = self._no_exclude
-        else:
-            exclude = np.ascontiguousarray(exclude, dtype=np.int64).reshape(-1)
-            if exclude.shape != (n_robots,):
-                raise ValueError(f"exclude must have shape ({n_robots},), got {exclude.shape}")
-        shape = (n_robots, len(self._mounts))
-        noise = rng.standard_normal(shape)
-        if self.config.dropout > 0.0:
-            noise[rng.random(shape) < self.config.dropout] = np.nan
-        readings = np.empty(shape)
-        bad = self._cast(readings, poses, noise, circles, exclude, near, in_cone)
-        if bad >= n_robots:
-            row = bad - n_robots
-            raise ValueError(
-                f"exclude[{row}] = {exclude[row]} is not a circle index in [-1, {len(circles)})"
-            )
-        if bad >= 0:
-            raise ValueError(f"poses must be finite, got row {bad}: {poses[bad].tolist()}")
-        return readings
+        return poses
 
     def _cast(
         self,

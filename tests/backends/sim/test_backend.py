@@ -188,7 +188,7 @@ def test_sonar_disabled_keeps_the_last_readings(box: SimBackend) -> None:
     before = box.next_cycle().sonar
     box.command(c.rot_vel(60))
     after = box.wait(2.0).sonar
-    assert after is before
+    np.testing.assert_array_equal(after, before)
     box.command(c.sonar(True))
     assert not np.array_equal(box.wait(0.1).sonar, before)
 

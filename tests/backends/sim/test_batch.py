@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 
 from amigo_env.state import Pose, RobotState
-from backends.commands import vel2
+from backends.commands import enable, sonar, vel2
 from backends.sim.backend import SimBackend, SimWorld
-from backends.sim.batch import BatchSim, RowStreams
+from backends.sim.batch import BatchSim
+from backends.sim.sonar import SonarConfig
 from backends.sim.worlds import load_world
 
 
-def robots(n: int, seed: int) -> list[SimBackend]:
+def robots(n: int, seed: int, sonar_config: SonarConfig | None = None) -> list[SimBackend]:
     world = load_world("room1")
-    backends = [SimBackend(world=world) for _ in range(n)]
+    backends = [SimBackend(world=world, sonar=sonar_config) for _ in range(n)]
     for i, backend in enumerate(backends):
         backend.reset(seed=seed + i, options={"random_pose": True})
     return backends
@@ -29,18 +30,35 @@ def assert_same_state(a: RobotState, b: RobotState) -> None:
             assert getattr(a, field.name) == getattr(b, field.name), field.name
 
 
-def test_batched_cycles_equal_cycles_alone() -> None:
-    batched, alone = robots(4, seed=3), robots(4, seed=3)
+@pytest.mark.parametrize("dropout", [0.0, 0.2])
+def test_batched_cycles_equal_cycles_alone(dropout: float) -> None:
+    """Driving into walls (pymunk contacts, stalls), motors and sonar switched off and on."""
+    config = SonarConfig(dropout=dropout)
+    batched, alone = robots(6, seed=3, sonar_config=config), robots(6, seed=3, sonar_config=config)
+    dynamic = 0
     try:
         batch = BatchSim(batched)
-        for k in range(60):
-            for i in range(4):
-                left, right = 300.0 + 50 * i, 350.0 - 40 * (k % 5)
-                batched[i].command(vel2(left, right))
-                alone[i].command(vel2(left, right))
-            batch.step_cycle(range(4))
+        for k in range(300):
+            for i in range(6):
+                commands = [vel2(500.0 + 50 * i, 550.0 - 40 * (k % 5))]
+                if k % 70 == 10 + i:
+                    commands.append(enable(False))
+                if k % 70 == 20 + i:
+                    commands.append(enable(True))
+                if k % 50 == i:
+                    commands.append(sonar(k % 100 >= 50))
+                for command in commands:
+                    batched[i].command(command)
+                    alone[i].command(command)
+            batch.step_cycle(range(6))
             for a, b in zip(batched, alone, strict=True):
                 assert_same_state(a.read(), b.next_cycle())
+        for a in batched:
+            physics = a.sim.physics
+            assert physics is not None
+            dynamic += physics.dynamic_cycles
+        assert dynamic > 100  # the robots did touch the walls
+        assert any(a.read().stalled for a in batched) or dynamic > 300
     finally:
         for backend in batched + alone:
             backend.close()
@@ -50,7 +68,7 @@ def test_only_the_given_rows_advance() -> None:
     backends = robots(3, seed=0)
     try:
         before = [b.read() for b in backends]
-        BatchSim(backends).step_cycle([1])
+        BatchSim(backends).step_cycle(np.array([1]))
         after = [b.read() for b in backends]
         assert after[0] is before[0] and after[2] is before[2]
         assert after[1].cycle == before[1].cycle + 1
@@ -73,9 +91,11 @@ def test_robots_must_be_alone_in_lockstep_worlds() -> None:
         realtime.close()
 
 
-def test_row_streams_draw_each_row_from_its_own_generator() -> None:
-    streams = RowStreams([np.random.default_rng(1), np.random.default_rng(2)])
-    draws = streams.standard_normal((2, 3))
-    np.testing.assert_array_equal(draws[1], np.random.default_rng(2).standard_normal(3))
-    with pytest.raises(ValueError, match="2 generators cannot draw 3 rows"):
-        streams.random((3, 3))
+def test_robots_must_be_of_one_kind() -> None:
+    backends = [SimBackend(world="box"), SimBackend(world="box", model="p3dx-sh")]
+    try:
+        with pytest.raises(ValueError, match="backend 1 differs from backend 0"):
+            BatchSim(backends)
+    finally:
+        for backend in backends:
+            backend.close()

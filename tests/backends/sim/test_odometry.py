@@ -12,7 +12,14 @@ from amigo_env.models import AMIGO_SH
 from amigo_env.state import Pose, normalize_deg
 from backends import commands as c
 from backends.sim.backend import SimBackend
-from backends.sim.odometry import ODOMETRY_PRESETS, Odometry, OdometryNoise, get_odometry_noise
+from backends.sim.odometry import (
+    DRAW_BLOCK,
+    ODOMETRY_PRESETS,
+    Draws,
+    Odometry,
+    OdometryNoise,
+    get_odometry_noise,
+)
 
 BASE = AMIGO_SH.wheel_base
 STEP_MM = 5.0  # wheel travel per step in the straight-line runs
@@ -172,3 +179,21 @@ def test_simulated_robot_odometry_drifts_with_the_default_noise() -> None:
     scale = (1 + noise.wheel_diameter_error) / (1 + noise.wheel_base_error)
     turned = 60 * 60 - 60**2 / (2 * AMIGO_SH.rot_accel)
     assert np.mean(errors) == pytest.approx((1 - scale) * turned, rel=0.2)
+
+
+def test_draws_come_in_blocks_from_the_generator() -> None:
+    draws = Draws(np.random.default_rng(7))
+    twin = np.random.default_rng(7)
+    draws.reserve(10, 0)
+    np.testing.assert_array_equal(draws.normals, twin.standard_normal(DRAW_BLOCK))
+    draws.cursor[0] = DRAW_BLOCK - 10
+    draws.reserve(10, 5)  # exactly enough normals left: only the uniforms are drawn
+    assert draws.cursor.tolist() == [DRAW_BLOCK - 10, 0]
+    np.testing.assert_array_equal(draws.uniforms, twin.random(DRAW_BLOCK))
+    draws.reserve(11, 5)  # too few: the rest is dropped for a fresh block
+    assert draws.cursor.tolist() == [0, 0]
+    np.testing.assert_array_equal(draws.normals, twin.standard_normal(DRAW_BLOCK))
+    draws.reseed(np.random.default_rng(8))
+    draws.reserve(1, 0)
+    fresh = np.random.default_rng(8).standard_normal(DRAW_BLOCK)
+    np.testing.assert_array_equal(draws.normals, fresh)

@@ -9,6 +9,7 @@ import pytest
 
 from amigo_env.models import AMIGO_SH, P3DX_SH, SonarPose
 from backends.sim.geometry import Geometry
+from backends.sim.odometry import Draws
 from backends.sim.sonar import SonarArray, SonarConfig
 from backends.sim.worlds import load_world
 
@@ -165,18 +166,23 @@ def test_batched_equals_one_by_one() -> None:
 
 
 @pytest.mark.parametrize("dropout", [0.0, 0.3])
-def test_measure_alone_equals_measure(dropout: float) -> None:
+def test_measure_alone_equals_cast(dropout: float) -> None:
     world = load_world("room1")
     sonar = SonarArray(AMIGO_SH, world.geometry, SonarConfig(dropout=dropout))
-    places, rng, twin = (np.random.default_rng(seed) for seed in (3, 4, 4))
-    for _ in range(50):
+    places = np.random.default_rng(3)
+    draws, twin = Draws(np.random.default_rng(4)), Draws(np.random.default_rng(4))
+    missed = 0
+    for _ in range(200):
         pose = world.sample_free_pose(places, 250.0)
         xy_th = (pose.x, pose.y, math.radians(pose.th))
-        alone = sonar.measure_alone(xy_th, rng)
-        np.testing.assert_array_equal(alone, sonar.measure(np.array([xy_th]), twin)[0])
+        alone = sonar.measure_alone(xy_th, draws)
+        noise = sonar.draw_noise(twin)
+        missed += int(np.isnan(noise).sum())
+        np.testing.assert_array_equal(alone, sonar.cast(np.array([xy_th]), noise[None])[0])
         assert not alone.flags.writeable
+    assert missed == pytest.approx(dropout * 200 * sonar.count, abs=60)
     with pytest.raises(ValueError, match="finite"):
-        sonar.measure_alone((0.0, math.nan, 0.0), rng)
+        sonar.measure_alone((0.0, math.nan, 0.0), draws)
 
 
 def test_bad_arguments() -> None:
