@@ -260,6 +260,7 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_layers: list[RenderLayer] = []
         self._renderer: Any | None = None
         self._state: RobotState | None = None
+        self._state_stale = False  # the backend moved on without this env (a batched step)
         self._closed = False
         # The backend opens the link (a real robot connects) but commands nothing until reset.
         self.backend = self._make_backend(self.config, seed)
@@ -325,6 +326,7 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
             self.backend.command(enable(True))
         self.task.reset(self.np_random, state, self.model, self.world)
         self._state = state
+        self._state_stale = False
         self._reset_episode_stats()
         self._record_path(state)
         observation = self._observe(state)
@@ -337,7 +339,8 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
         """Drive with ``action`` for ``control_period`` robot cycles."""
         if self._state is None:
             raise ResetNeeded("call reset() before step()")
-        before = self._state
+        before = self.state
+        assert before is not None
         self._send_action(self._check_action(action))
         collided = False
         state = before
@@ -481,7 +484,15 @@ class AmigoEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def state(self) -> RobotState | None:
         """The latest robot state (None before ``reset``)."""
+        if self._state_stale and self._state is not None:
+            self._state = self.backend.read()
+            self._state_stale = False
         return self._state
+
+    def mark_state_stale(self) -> None:
+        """The backend was stepped without this env (by the batched vector env): ``state``
+        reads the robot's latest state when next asked."""
+        self._state_stale = True
 
     def __del__(self) -> None:
         # A forgotten env must still stop a real robot.

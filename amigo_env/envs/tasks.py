@@ -100,6 +100,14 @@ class Task(abc.ABC):
         """Task-specific ``info`` entries."""
         return {}
 
+    def evaluate_rows(
+        self, motion: np.ndarray, collided: np.ndarray, dt: float, model: RobotModel
+    ) -> tuple[dict[str, np.ndarray], np.ndarray] | None:
+        """``evaluate`` for many robots at once, where the task can: ``motion`` holds each
+        robot's ``(forward_mm, turn_deg)`` of the step; returns per-row reward terms and
+        terminations (equal to ``evaluate``'s), or None for a task that needs the states."""
+        return None
+
 
 def _check_non_negative(task: Task, *names: str) -> None:
     for name in names:
@@ -144,6 +152,16 @@ class Wander(Task):
             "collision": -self.collision_penalty if step.collided else 0.0,
         }
         return terms, step.collided and self.terminate_on_collision
+
+    def evaluate_rows(
+        self, motion: np.ndarray, collided: np.ndarray, dt: float, model: RobotModel
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        terms = {
+            "progress": self.progress_weight * motion[:, 0] / (model.vel_max * dt),
+            "turning": -self.turn_weight * np.abs(motion[:, 1]) / (model.rot_vel_max * dt),
+            "collision": np.where(collided, -self.collision_penalty, 0.0),
+        }
+        return terms, collided & self.terminate_on_collision
 
 
 GOAL_TRIES = 200

@@ -36,6 +36,9 @@ from gymnasium.vector.utils import batch_space
 
 from amigo_env.envs.core import AmigoEnv
 from amigo_env.errors import ConfigError
+from amigo_env.state import RobotState
+from backends.commands import stop
+from backends.sim import kernels
 from backends.sim.backend import SimBackend
 from backends.sim.batch import BatchSim
 
@@ -127,7 +130,16 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.control_period = first.config.control_period
-        self._elapsed = [0] * num_envs  # steps into each sub-env's episode
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)  # steps into each episode
+        # Tasks that can score many robots at once step without any per-robot work; the
+        # sub-envs then keep no paths (``odometry_path``, ``true_path``, ``distance_mm``).
+        self._batched_rewards = (
+            not full_info
+            and render_mode is None
+            and not first.task.features(first.model)
+            and first.task.evaluate_rows(np.zeros((0, 2)), np.zeros(0, bool), first.dt, first.model)
+            is not None
+        )
         self._ended = np.zeros(num_envs, dtype=bool)  # ended and not yet reset
         self._started = False
         self._observations = np.zeros((num_envs, len(first.features)), dtype=np.float32)
@@ -183,47 +195,26 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 )
             rows = np.arange(n)
 
-        envs = self.envs
-        rows_list: list[int] = rows.tolist()
-        actions_list = clipped.tolist()
-        befores = []
-        for i in rows_list:
-            env = envs[i]
-            assert env._state is not None  # reset before the first step
-            befores.append(env._state)
-            env._send_action(actions_list[i])
-        collided = [False] * n
-        states = list(befores)
-        for _ in range(self.control_period):
-            self.batch.step_cycle(rows)
-            for k, i in enumerate(rows_list):
-                state = states[k] = envs[i].backend.read()
-                collided[i] = envs[i]._count_cycle(state) or collided[i]
-
-        terms_rows: dict[str, np.ndarray] = {}
-        limit = self.max_episode_steps
+        if self._batched_rewards:
+            collided, terms_rows, ended = self._step_batched(rows, clipped)
+            rewards[rows] = sum(terms_rows.values())
+            for name, column in terms_rows.items():
+                full = np.zeros(n)
+                full[rows] = column
+                terms_rows[name] = full
+            terminated[rows] = ended
+        else:
+            collided, terms_rows, infos = self._step_each(rows, clipped, rewards, terminated, infos)
         elapsed = self._elapsed
-        for k, i in enumerate(rows_list):
-            env, state = envs[i], states[k]
-            terms, ended = env._finish_step(befores[k], state, collided[i])
-            for name, value in terms.items():
-                column = terms_rows.get(name)
-                if column is None:
-                    column = terms_rows[name] = np.zeros(n)
-                column[i] = value
-            rewards[i] = float(sum(terms.values()))
-            terminated[i] = ended
-            elapsed[i] += 1
-            truncated[i] = limit is not None and elapsed[i] >= limit
-            self._observations[i] = env._observe(state)
-            if self.full_info:
-                infos = self._add_info(infos, env._info(state, terms, collided[i]), i)
+        elapsed[rows] += 1
+        if self.max_episode_steps is not None:
+            truncated[rows] = elapsed[rows] >= self.max_episode_steps
         stepped = np.zeros(n, dtype=bool)
         stepped[rows] = True
         if not self.full_info:
             infos["reward_terms"] = terms_rows
             infos["_reward_terms"] = stepped
-            infos["collided"] = np.array(collided)
+            infos["collided"] = collided
             infos["_collided"] = stepped
         self._ended = terminated | truncated
 
@@ -234,8 +225,8 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i in np.flatnonzero(ending).tolist():
                 final_obs[i] = self._observations[i]
                 if self.full_info:
-                    env = envs[i]
-                    last = env._info(env._state, {}, False)  # type: ignore[arg-type]
+                    env = self.envs[i]
+                    last = env._info(env.state, {}, False)  # type: ignore[arg-type]
                     final_info = self._add_info(final_info, last, i)
                 self._observations[i], _ = self._reset_row(i, None, {})
             infos["final_obs"] = final_obs
@@ -276,6 +267,99 @@ class AmigoVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             env.close()
 
     # ----------------------------------------------------------------- helpers
+    def _step_batched(
+        self, rows: np.ndarray, clipped: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+        """Step ``rows`` with array work only: commands, cycles, rewards and observations as
+        each sub-env's ``step`` computes them. Returns every row's collision flag, the rows'
+        reward terms and terminations."""
+        first, batch = self.envs[0], self.batch
+        model, snapshot = first.model, batch.snapshot
+        odometry = [kernels.SN_ODO_X, kernels.SN_ODO_Y, kernels.SN_ODO_TH]
+        before = snapshot[rows][:, odometry]
+        if first.layout.action_mode == "wheels":
+            wheels = clipped[rows] * model.vel_max
+            kernels.batch_wheels(rows, batch.firmware, wheels[:, 0], wheels[:, 1])
+        else:
+            speeds = clipped[rows] * (model.vel_max, model.rot_vel_max)
+            kernels.batch_velocity(rows, batch.firmware, speeds[:, 0], speeds[:, 1])
+        stalled_cycles = np.zeros(len(rows), dtype=np.int64)
+        for _ in range(self.control_period):
+            batch.step_cycle(rows)
+            flags = snapshot[rows][:, [kernels.SN_LEFT_STALLED, kernels.SN_RIGHT_STALLED]]
+            stalled_cycles += flags.any(axis=1)
+        after = snapshot[rows]
+        motion = np.empty((len(rows), 2))
+        kernels.odometry_motion(before, after[:, odometry], motion)
+        hit = stalled_cycles > 0
+        result = first.task.evaluate_rows(motion, hit, first.dt, model)
+        assert result is not None  # checked when the env was built
+        terms, ended = result
+        for k in np.flatnonzero(hit | ended).tolist():
+            env = self.envs[rows[k]]
+            env._stalled_cycles += int(stalled_cycles[k])
+            env._collisions += int(hit[k])
+            if ended[k]:
+                # The episode is over: do not leave the robot driving until the next reset.
+                env.backend.command(stop())
+        for i in rows.tolist():
+            self.envs[i].mark_state_stale()
+        observations = self._observations
+        observations[rows, : model.sonar_count] = np.minimum(
+            batch.sonar[rows] * (1.0 / model.sonar_max_range), 1.0
+        )
+        wheels = after[:, [kernels.SN_LEFT_VEL, kernels.SN_RIGHT_VEL]]
+        observations[rows, model.sonar_count : model.sonar_count + 2] = np.clip(
+            wheels / model.vel_max, -1.0, 1.0
+        )
+        observations[rows, model.sonar_count + 2 : model.sonar_count + 4] = flags
+        collided = np.zeros(self.num_envs, dtype=bool)
+        collided[rows] = hit
+        return collided, terms, ended
+
+    def _step_each(
+        self,
+        rows: np.ndarray,
+        clipped: np.ndarray,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        infos: dict[str, Any],
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, Any]]:
+        """Step ``rows`` through each sub-env's own bookkeeping (paths, full info, task states)
+        around the batched cycles; fills ``rewards`` and ``terminated``. Returns every row's
+        collision flag, reward terms and the infos."""
+        envs, n = self.envs, self.num_envs
+        rows_list: list[int] = rows.tolist()
+        actions_list = clipped.tolist()
+        befores: list[RobotState] = []
+        for i in rows_list:
+            env = envs[i]
+            assert env.state is not None  # reset before the first step
+            befores.append(env.state)
+            env._send_action(actions_list[i])
+        collided = np.zeros(n, dtype=bool)
+        states = list(befores)
+        for _ in range(self.control_period):
+            self.batch.step_cycle(rows)
+            for k, i in enumerate(rows_list):
+                state = states[k] = envs[i].backend.read()
+                collided[i] = envs[i]._count_cycle(state) or collided[i]
+        terms_rows: dict[str, np.ndarray] = {}
+        for k, i in enumerate(rows_list):
+            env, state = envs[i], states[k]
+            terms, ended = env._finish_step(befores[k], state, bool(collided[i]))
+            for name, value in terms.items():
+                column = terms_rows.get(name)
+                if column is None:
+                    column = terms_rows[name] = np.zeros(n)
+                column[i] = value
+            rewards[i] = float(sum(terms.values()))
+            terminated[i] = ended
+            self._observations[i] = env._observe(state)
+            if self.full_info:
+                infos = self._add_info(infos, env._info(state, terms, bool(collided[i])), i)
+        return collided, terms_rows, infos
+
     def _check_open(self) -> None:
         if self.closed:
             raise ConfigError("the vector env is closed")

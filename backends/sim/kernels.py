@@ -1170,3 +1170,33 @@ def batch_end(rows, snapshot, clocks, fw, odo, body, keepalive, drain):
     """The end of a cycle of every robot of ``rows`` (see ``end_cycle``)."""
     for r in rows:
         end_cycle(snapshot[r], clocks[r], fw[r], odo[r], body[r], keepalive[r], drain)
+
+
+@kernel
+def batch_wheels(rows, fw, left, right):
+    """VEL2 ``left[k]``, ``right[k]`` (mm/s) to the firmware of robot ``rows[k]``."""
+    for k in range(rows.shape[0]):
+        firmware_vel2(fw[rows[k]], left[k], right[k])
+
+
+@kernel
+def batch_velocity(rows, fw, vel, rot_vel):
+    """VEL ``vel[k]`` (mm/s) and RVEL ``rot_vel[k]`` (deg/s) to robot ``rows[k]``."""
+    for k in range(rows.shape[0]):
+        firmware_vel(fw[rows[k]], vel[k])
+        firmware_rot_vel(fw[rows[k]], rot_vel[k])
+
+
+@kernel
+def odometry_motion(before, after, out):
+    """Each row's odometry motion between two snapshots (rows of ``odo_x, odo_y, odo_th``
+    columns): ``out[k] = (forward mm along the starting heading, heading change deg)``, as
+    ``amigo_env.envs.tasks.Transition`` computes them from the states' degree poses."""
+    for k in range(before.shape[0]):
+        th0 = normalize_deg(math.degrees(before[k, 2]))
+        th1 = normalize_deg(math.degrees(after[k, 2]))
+        rad = math.radians(th0)
+        dx = after[k, 0] - before[k, 0]
+        dy = after[k, 1] - before[k, 1]
+        out[k, 0] = math.cos(rad) * dx + math.sin(rad) * dy
+        out[k, 1] = normalize_deg(th1 - th0)
