@@ -4,8 +4,11 @@
 builds it (and likewise for every simulator task). Each sub-env is a full ``AmigoEnv`` (same task
 logic, observation layout, seeding, render) whose robot is alone in its own copy of the world;
 the walls and their ray-cast index are built once and shared. A step advances all robots
-together through ``backends.sim.batch.BatchSim``, which casts the sonars of every robot in one
-batched call, and checks, clips and applies the whole action batch at once.
+together through ``backends.sim.batch.BatchSim``, which runs each part of a cycle over all
+robots in one compiled call, and checks, clips and applies the whole action batch at once. For
+tasks that score many robots at once (``Task.evaluate_rows``: Wander), rewards and observations
+are array operations too and the sub-envs keep no paths; other tasks, a render mode or
+``full_info`` go through each sub-env's own bookkeeping.
 
 Sub-env ``i`` produces exactly (bit for bit) the observations, rewards, terminations and
 truncations that ``gymnasium.make(id)`` reset with the same seed produces: ``reset(seed=s)`` seeds

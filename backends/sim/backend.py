@@ -7,7 +7,8 @@ The world runs in robot cycles of ``model.sip_cycle`` (100 ms). Each cycle every
 turns its commands into the wheel setpoints for the cycle's end; the physics moves the bodies (in
 substeps of ``1 / physics_hz``, 50 Hz by default, when anything is within reach of a wall or
 another robot; see ``backends.sim.physics``); the encoders count each step's actual wheel travel;
-then the sonars fire and every robot's ``RobotState`` for that cycle is built, once.
+then the sonars fire and every robot's cycle is recorded; its ``RobotState`` is built from that
+record when first read.
 
 Two clocks: ``"lockstep"`` advances only when a handle waits (deterministic, as fast as the
 machine allows); ``"realtime"`` runs a background thread that steps the world at wall-clock speed.
@@ -640,7 +641,9 @@ class SimBackend(Backend):
             self._robot.command(cmd)
 
     def _read(self) -> RobotState:
-        return self._robot.state
+        # Under the lock: a realtime world's thread may be recording the next cycle.
+        with self.sim.lock:
+            return self._robot.state
 
     def _wait(self, seconds: float) -> RobotState:
         if self.sim.clock == "lockstep":
@@ -648,11 +651,11 @@ class SimBackend(Backend):
         else:
             self.sim._check_open()
             time.sleep(seconds)
-        return self._robot.state
+        return self._read()
 
     def _next_cycle(self) -> RobotState:
         self.sim.next_cycle()
-        return self._robot.state
+        return self._read()
 
     def _close(self) -> None:
         with self.sim.lock:
