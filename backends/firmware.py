@@ -23,35 +23,18 @@ from amigo_env.models import RobotModel
 from amigo_env.state import normalize_deg
 from backends.commands import Command, Op
 from backends.sim import kernels
-from backends.sim.kernels import ESTOP_DECEL, ESTOP_ROT_DECEL, HEADING_DONE_DEG, MOVE_DONE_MM
+from backends.sim.kernels import (
+    ESTOP_DECEL,
+    ESTOP_ROT_DECEL,
+    HEADING_DONE_DEG,
+    MOVE_DONE_MM,
+    column_property,
+)
 from backends.sim.kernels import FIRMWARE_COLUMNS as COLUMNS
 
 __all__ = ["ESTOP_DECEL", "ESTOP_ROT_DECEL", "HEADING_DONE_DEG", "MOVE_DONE_MM", "Firmware"]
 
 _MOTION_OPS = frozenset({Op.VEL, Op.RVEL, Op.VEL2, Op.MOVE, Op.HEAD, Op.DHEAD, Op.STOP})
-
-
-def _flag(column: int, doc: str) -> property:
-    def get(self: Firmware) -> bool:
-        return bool(self.row[column])
-
-    def set_(self: Firmware, value: bool) -> None:
-        self.row[column] = float(value)
-
-    return property(get, set_, doc=doc)
-
-
-def _number(column: int, doc: str) -> property:
-    def get(self: Firmware) -> float:
-        return float(self.row[column])
-
-    def set_(self: Firmware, value: float) -> None:
-        self.row[column] = value
-
-    return property(get, set_, doc=doc)
-
-
-_COLUMN = {name: index for index, name in enumerate(COLUMNS)}
 
 
 class Firmware:
@@ -75,20 +58,44 @@ class Firmware:
         move_done / heading_done: the last MOVE / HEAD or DHEAD has arrived.
     """
 
-    vel_max = _number(_COLUMN["vel_max"], "Current maximum translation speed (mm/s).")
-    rot_vel_max = _number(_COLUMN["rot_vel_max"], "Current maximum rotation speed (deg/s).")
-    accel = _number(_COLUMN["accel"], "Translational acceleration (mm/s^2).")
-    decel = _number(_COLUMN["decel"], "Translational deceleration (mm/s^2).")
-    rot_accel = _number(_COLUMN["rot_accel"], "Rotational acceleration (deg/s^2).")
-    rot_decel = _number(_COLUMN["rot_decel"], "Rotational deceleration (deg/s^2).")
-    motors_enabled = _flag(_COLUMN["motors_enabled"], "ENABLE state.")
-    sonar_enabled = _flag(_COLUMN["sonar_enabled"], "SONAR state.")
-    vel = _number(_COLUMN["vel"], "Current translation setpoint (mm/s).")
-    rot_vel = _number(_COLUMN["rot_vel"], "Current rotation setpoint (deg/s).")
-    watchdog_tripped = _flag(_COLUMN["watchdog_tripped"], "The watchdog stopped the robot.")
-    estopped = _flag(_COLUMN["estopped"], "An ESTOP holds the robot.")
-    move_done = _flag(_COLUMN["move_done"], "The last MOVE has arrived.")
-    heading_done = _flag(_COLUMN["heading_done"], "The last HEAD or DHEAD has arrived.")
+    vel_max = column_property(
+        kernels.FW_VEL_MAX, float, "Current maximum translation speed (mm/s).", settable=True
+    )
+    rot_vel_max = column_property(
+        kernels.FW_ROT_VEL_MAX, float, "Current maximum rotation speed (deg/s).", settable=True
+    )
+    accel = column_property(
+        kernels.FW_ACCEL, float, "Translational acceleration (mm/s^2).", settable=True
+    )
+    decel = column_property(
+        kernels.FW_DECEL, float, "Translational deceleration (mm/s^2).", settable=True
+    )
+    rot_accel = column_property(
+        kernels.FW_ROT_ACCEL, float, "Rotational acceleration (deg/s^2).", settable=True
+    )
+    rot_decel = column_property(
+        kernels.FW_ROT_DECEL, float, "Rotational deceleration (deg/s^2).", settable=True
+    )
+    motors_enabled = column_property(kernels.FW_MOTORS, bool, "ENABLE state.", settable=True)
+    sonar_enabled = column_property(kernels.FW_SONAR, bool, "SONAR state.", settable=True)
+    vel = column_property(
+        kernels.FW_VEL, float, "Current translation setpoint (mm/s).", settable=True
+    )
+    rot_vel = column_property(
+        kernels.FW_ROT_VEL, float, "Current rotation setpoint (deg/s).", settable=True
+    )
+    watchdog_tripped = column_property(
+        kernels.FW_TRIPPED, bool, "The watchdog stopped the robot.", settable=True
+    )
+    estopped = column_property(
+        kernels.FW_ESTOPPED, bool, "An ESTOP holds the robot.", settable=True
+    )
+    move_done = column_property(
+        kernels.FW_MOVE_DONE, bool, "The last MOVE has arrived.", settable=True
+    )
+    heading_done = column_property(
+        kernels.FW_HEADING_DONE, bool, "The last HEAD or DHEAD has arrived.", settable=True
+    )
 
     def __init__(self, model: RobotModel) -> None:
         self.model = model

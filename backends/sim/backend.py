@@ -152,11 +152,15 @@ class SimRobot:
             self.odometry.reset()
         self.firmware.command(cmd)
 
-    def reserve_draws(self, substeps: int) -> None:
-        """Make sure the coming cycle's random draws are there (see ``Draws``)."""
+    def draws_per_cycle(self, substeps: int) -> tuple[int, int]:
+        """The most normal and uniform draws a cycle of ``substeps`` physics steps takes."""
         count = self.model.sonar_count
         dropout = self.sonar_array.config.dropout > 0.0
-        self.draws.reserve(NORMALS_PER_STEP * substeps + count, count if dropout else 0)
+        return NORMALS_PER_STEP * substeps + count, count if dropout else 0
+
+    def reserve_draws(self, substeps: int) -> None:
+        """Make sure the coming cycle's random draws are there (see ``Draws``)."""
+        self.draws.reserve(*self.draws_per_cycle(substeps))
 
     def plan(self, cycle: float) -> None:
         """Run the firmware for the coming cycle: its setpoints become the body's drive."""

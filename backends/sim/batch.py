@@ -21,7 +21,7 @@ import numpy as np
 
 from backends.sim import kernels
 from backends.sim.backend import BATTERY_DRAIN, RobotRows, SimBackend
-from backends.sim.odometry import DRAW_BLOCK, NORMALS_PER_STEP
+from backends.sim.odometry import DRAW_BLOCK
 
 
 class BatchSim:
@@ -93,11 +93,7 @@ class BatchSim:
             backend.sim.clock_row = self.clocks[i : i + 1]
         self._changed = np.empty(n, dtype=np.int64)
         self._dynamic = np.empty(n, dtype=np.int64)
-        dropout = self.sonar_array.config.dropout
-        self._draws_needed = (
-            NORMALS_PER_STEP * self.substeps + sonars,
-            sonars if dropout > 0.0 else 0,
-        )
+        self._draws_needed = first.robot.draws_per_cycle(self.substeps)
 
     def __len__(self) -> int:
         return len(self.backends)
@@ -127,8 +123,7 @@ class BatchSim:
             self._dynamic,
         )
         for r in self._changed[:n_changed].tolist():
-            body = self.robots[r].body
-            body._set_traction(not body.enabled)
+            self.robots[r].body.apply_traction()
         for r in self._dynamic[:n_dynamic].tolist():
             physics = self.backends[r].sim.physics
             assert physics is not None

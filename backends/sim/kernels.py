@@ -14,6 +14,8 @@ index ``csr[nx * ny + 1:]``, the segments passing through cell ``c`` (row-major,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -491,6 +493,26 @@ def measure_sonar(
                 r = nearest + e * (noise_std + noise_rel * nearest)
                 out[i, j] = min(max(r, min_range), max_range)
     return -1
+
+
+# --------------------------------------------------------------------------- state rows
+# The simulator's parts keep their state in float rows laid out below; their classes read (and
+# write) the named columns of their ``row`` through ``column_property``.
+
+
+def column_property(
+    column: int, convert: Callable[[float], Any], doc: str, *, settable: bool = False
+) -> property:
+    """A property of an object with a float ``row``: column ``column`` through ``convert``
+    (``float``, ``bool``, ``int``), and, if ``settable``, written back as a float."""
+
+    def get(owner: Any) -> Any:
+        return convert(owner.row[column])
+
+    def set_(owner: Any, value: float) -> None:
+        owner.row[column] = float(value)
+
+    return property(get, set_ if settable else None, doc=doc)
 
 
 # --------------------------------------------------------------------------- the firmware

@@ -17,7 +17,14 @@ import numpy as np
 from amigo_env.errors import ConfigError
 from amigo_env.models import RobotModel
 from backends.sim import kernels
-from backends.sim.kernels import OD_LEFT_TICKS, OD_RIGHT_TICKS, OD_TH, OD_X, OD_Y
+from backends.sim.kernels import (
+    OD_LEFT_TICKS,
+    OD_RIGHT_TICKS,
+    OD_TH,
+    OD_X,
+    OD_Y,
+    column_property,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,20 +154,6 @@ class Draws:
             cursor[1] = 0
 
 
-def _counter(column: int, doc: str) -> property:
-    def get(self: Odometry) -> int:
-        return int(self.row[column])
-
-    return property(get, doc=doc)
-
-
-def _coordinate(column: int, doc: str) -> property:
-    def get(self: Odometry) -> float:
-        return float(self.row[column])
-
-    return property(get, doc=doc)
-
-
 class Odometry:
     """Encoder counting and dead reckoning for one robot.
 
@@ -179,11 +172,11 @@ class Odometry:
         left_ticks, right_ticks: encoder counters.
     """
 
-    x = _coordinate(OD_X, "Believed x (mm).")
-    y = _coordinate(OD_Y, "Believed y (mm).")
-    th = _coordinate(OD_TH, "Believed heading (rad, unwrapped).")
-    left_ticks = _counter(OD_LEFT_TICKS, "Left encoder count.")
-    right_ticks = _counter(OD_RIGHT_TICKS, "Right encoder count.")
+    x = column_property(OD_X, float, "Believed x (mm).")
+    y = column_property(OD_Y, float, "Believed y (mm).")
+    th = column_property(OD_TH, float, "Believed heading (rad, unwrapped).")
+    left_ticks = column_property(OD_LEFT_TICKS, int, "Left encoder count.")
+    right_ticks = column_property(OD_RIGHT_TICKS, int, "Right encoder count.")
 
     def __init__(
         self, model: RobotModel, noise: OdometryNoise, draws: np.random.Generator | Draws

@@ -46,6 +46,7 @@ from backends.sim.kernels import (
     STALL_RATIO,
     STALL_TIME,
     WALL_RADIUS,
+    column_property,
 )
 
 __all__ = [
@@ -115,6 +116,12 @@ class RobotBody:
         reach_radius: radius (mm) of the circle around the axle that holds the whole footprint.
     """
 
+    left_vel = column_property(BD_LEFT_VEL, float, "Actual left wheel speed, last step (mm/s).")
+    right_vel = column_property(BD_RIGHT_VEL, float, "Actual right wheel speed, last step (mm/s).")
+    left_stalled = column_property(BD_LEFT_STALLED, bool, "Left wheel held back STALL_TIME.")
+    right_stalled = column_property(BD_RIGHT_STALLED, bool, "Right wheel held back STALL_TIME.")
+    enabled = column_property(BD_ENABLED, bool, "The motors are on (they have traction).")
+
     def __init__(self, space: pymunk.Space, model: RobotModel, substeps: int) -> None:
         self.model = model
         vertices = footprint(model)
@@ -154,8 +161,8 @@ class RobotBody:
         self.row[kernels.BD_REACH_RADIUS] = self.reach_radius
         self.row[kernels.BD_HALF_BASE] = model.wheel_base / 2.0
         self.row[kernels.BD_CLEAR_X] = self.row[kernels.BD_CLEAR_Y] = math.nan
-        self.enabled = True
-        self._set_traction(True)
+        self.row[BD_ENABLED] = 1.0
+        self.apply_traction()
         self.place(0.0, 0.0, 0.0)
 
     def attach(self, row: np.ndarray, travel_steps: np.ndarray) -> None:
@@ -164,10 +171,10 @@ class RobotBody:
         travel_steps[: len(self.travel_steps)] = self.travel_steps
         self.row, self.travel_steps = row, travel_steps
 
-    def _set_traction(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.row[BD_ENABLED] = float(enabled)
-        # Motors off: the wheels roll freely, only friction acts.
+    def apply_traction(self) -> None:
+        """Give the pymunk joints the motors' state (``enabled``): motors off, the wheels roll
+        freely and only friction acts."""
+        enabled = self.enabled
         self._pivot.max_force = self._drive_force if enabled else 0.0
         self._gear.max_force = self._drive_torque if enabled else 0.0
 
@@ -176,26 +183,6 @@ class RobotBody:
         """True pose (x mm, y mm, th rad unwrapped) at the end of the last cycle."""
         x, y, th = self.row[:3].tolist()
         return x, y, th
-
-    @property
-    def left_vel(self) -> float:
-        """Actual left wheel speed over the last step (mm/s)."""
-        return float(self.row[BD_LEFT_VEL])
-
-    @property
-    def right_vel(self) -> float:
-        """Actual right wheel speed over the last step (mm/s)."""
-        return float(self.row[BD_RIGHT_VEL])
-
-    @property
-    def left_stalled(self) -> bool:
-        """The left wheel has been held back for ``STALL_TIME``."""
-        return bool(self.row[BD_LEFT_STALLED])
-
-    @property
-    def right_stalled(self) -> bool:
-        """The right wheel has been held back for ``STALL_TIME``."""
-        return bool(self.row[BD_RIGHT_STALLED])
 
     @property
     def travel(self) -> np.ndarray:
@@ -228,7 +215,8 @@ class RobotBody:
         """The wheel speeds (mm/s) the firmware asks for at the end of the coming cycle."""
         kernels.body_set_setpoints(self.row, left, right)
         if enabled != self.enabled:
-            self._set_traction(enabled)
+            self.row[BD_ENABLED] = float(enabled)
+            self.apply_traction()
 
     def reach(self, cycle: float) -> float:
         """The farthest (mm) any point of the body can travel in the coming cycle."""

@@ -35,7 +35,7 @@ def test_batched_cycles_equal_cycles_alone(dropout: float) -> None:
     """Driving into walls (pymunk contacts, stalls), motors and sonar switched off and on."""
     config = SonarConfig(dropout=dropout)
     batched, alone = robots(6, seed=3, sonar_config=config), robots(6, seed=3, sonar_config=config)
-    dynamic = 0
+    dynamic = stalls = 0
     try:
         batch = BatchSim(batched)
         for k in range(300):
@@ -53,12 +53,13 @@ def test_batched_cycles_equal_cycles_alone(dropout: float) -> None:
             batch.step_cycle(range(6))
             for a, b in zip(batched, alone, strict=True):
                 assert_same_state(a.read(), b.next_cycle())
+                stalls += int(a.read().stalled)
         for a in batched:
             physics = a.sim.physics
             assert physics is not None
             dynamic += physics.dynamic_cycles
         assert dynamic > 100  # the robots did touch the walls
-        assert any(a.read().stalled for a in batched) or dynamic > 300
+        assert stalls > 0  # and pushed against them
     finally:
         for backend in batched + alone:
             backend.close()
