@@ -7,6 +7,7 @@ odometry re-base of ARIA's ``moveTo``) and call small protected hooks that each 
 from __future__ import annotations
 
 import abc
+import atexit
 import dataclasses
 import logging
 import math
@@ -28,6 +29,14 @@ _live_backends: weakref.WeakSet[Backend] = weakref.WeakSet()
 def open_backends() -> list[Backend]:
     """Backends that exist and have not been closed."""
     return [backend for backend in list(_live_backends) if not backend.closed]
+
+
+@atexit.register
+def _close_at_exit() -> None:
+    """Stop and release every backend still open when the program exits, while the interpreter
+    still works (a close left to garbage collection during shutdown could fail half-way)."""
+    for backend in open_backends():
+        backend.close()
 
 
 PROTOCOL_LIMIT = 32767.0

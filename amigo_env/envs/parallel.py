@@ -1,9 +1,14 @@
-"""``ParallelVectorEnv``: the batched vector env split across worker processes.
+"""``ParallelVectorEnv``: the batched vector env split across processes.
 
 ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", workers=K)`` runs
-the N robots as K shards, each an ``AmigoVectorEnv`` of about N / K robots in its own process,
-so a batched simulation uses K cores. Each step the parent checks the whole action batch, sends
-every worker its rows, and joins the results in row order; the workers step at the same time.
+the N robots as K shards, each an ``AmigoVectorEnv`` of about N / K robots: shard 0 in the calling
+process, the others in K - 1 worker processes, so a batched simulation uses K cores. Each step the
+parent checks the whole action batch, sends every worker its rows, steps its own shard meanwhile,
+and joins the results in row order.
+
+A process that waits for the other side spins for up to ``SPIN_SECONDS`` before it sleeps: a
+step of a few milliseconds is shorter than the time a sleeping process takes to be woken and
+warmed up again, which would otherwise cost as much as the step itself.
 
 Row ``i`` behaves exactly as row ``i`` of one ``AmigoVectorEnv`` of N robots (and so as a
 separate env seeded ``s + i``): the same seeds, autoreset mode and ``info`` layout; the shards
@@ -17,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
+import time
 import traceback
 from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
@@ -24,7 +30,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium.error import ResetNeeded
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from amigo_env.envs.vector import AmigoVectorEnv, check_actions, reset_arguments
@@ -32,6 +38,17 @@ from amigo_env.errors import BackendClosed, ConfigError
 
 JOIN_TIMEOUT = 10.0
 """Seconds ``close`` waits for a worker to exit before terminating it."""
+
+SPIN_SECONDS = 0.002
+"""Seconds a process polls for the other side's message before it blocks (sleeps)."""
+
+
+def _receive(conn: Connection) -> Any:
+    """The next message on ``conn``: polled for up to ``SPIN_SECONDS``, then waited for."""
+    deadline = time.perf_counter() + SPIN_SECONDS
+    while not conn.poll() and time.perf_counter() < deadline:
+        pass
+    return conn.recv()
 
 
 def _serve(conn: Connection, num_envs: int, env_kwargs: dict[str, Any]) -> None:
@@ -47,10 +64,10 @@ def _serve(conn: Connection, num_envs: int, env_kwargs: dict[str, Any]) -> None:
         conn.close()
         return
     try:
-        conn.send_bytes(_answer("ok", (env.single_observation_space, env.single_action_space)))
+        conn.send_bytes(_answer("ok", None))
         while True:
             try:
-                method, args, kwargs = conn.recv()
+                method, args, kwargs = _receive(conn)
             except EOFError:  # the parent is gone
                 return
             if method == "close":
@@ -112,12 +129,13 @@ def _merge_infos(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any
 
 
 class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
-    """``AmigoVectorEnv`` shards in worker processes, one ``VectorEnv`` to the caller.
+    """``AmigoVectorEnv`` shards in this process and worker processes, one ``VectorEnv`` to the
+    caller.
 
     Args:
         num_envs: number of robots (>= 1).
-        workers: number of worker processes (1 to ``num_envs``); shards differ by at most one
-            robot.
+        workers: number of processes stepping robots, this one included (1 to ``num_envs``);
+            shards differ by at most one robot.
         context: the ``multiprocessing`` start method (``forkserver`` by default: safe next
             to threads, and workers start without the parent's state).
         **kwargs: ``AmigoVectorEnv`` arguments (``task``, ``render_mode``,
@@ -130,8 +148,10 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def __init__(
         self, num_envs: int, workers: int, *, context: str = "forkserver", **kwargs: Any
     ) -> None:
+        self._local: AmigoVectorEnv | None = None
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
+        """Worker processes and their pipes: entry ``j - 1`` runs shard ``j``."""
         self._lost: str | None = None
         self.closed = False
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -151,7 +171,7 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.render_mode = kwargs.get("render_mode")
         ctx: Any = multiprocessing.get_context(context)  # typeshed's BaseContext lacks Process
         try:
-            for size in self.sizes:
+            for size in self.sizes[1:]:
                 parent, child = ctx.Pipe()
                 process = ctx.Process(
                     target=_serve,
@@ -163,15 +183,18 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 child.close()
                 self._conns.append(parent)
                 self._processes.append(process)
-            # Each worker answers first with its spaces, once its shard is built.
-            spaces = self._ask_all([None] * workers)
+            # Shard 0 is built while the workers build theirs; each worker answers once its
+            # shard is built.
+            self._local = local = AmigoVectorEnv(self.sizes[0], **kwargs)
+            self._ask_all(dict.fromkeys(range(1, workers)))
         except BaseException:
             self.close()
             raise
-        # The workers have checked every argument.
-        self.autoreset_mode = AutoresetMode(kwargs.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+        # The shards have checked every argument.
+        self.autoreset_mode = local.autoreset_mode
         self.metadata = {**AmigoVectorEnv.metadata, "autoreset_mode": self.autoreset_mode}
-        self.single_observation_space, self.single_action_space = spaces[0]
+        self.single_observation_space = local.single_observation_space
+        self.single_action_space = local.single_action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._started = False
@@ -187,13 +210,13 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         list of one per row, or None; ``options["reset_mask"]`` resets only those rows."""
         self._check_open()
         seeds, options, mask = reset_arguments(seed, options, self.num_envs)
-        requests = []
-        for j in range(len(self._conns)):
+        requests = {}
+        for j in range(len(self.sizes)):
             rows = self._rows(j)
             shard = dict(options)
             if mask is not None:
                 shard["reset_mask"] = mask[rows]
-            requests.append(("reset", (), {"seed": seeds[rows], "options": shard}))
+            requests[j] = ("reset", (), {"seed": seeds[rows], "options": shard})
         results = self._ask_all(requests)
         self._started = True
         observations = np.concatenate([obs for obs, _ in results])
@@ -208,7 +231,7 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ResetNeeded("call reset() before step()")
         clipped = check_actions(actions, self.num_envs)
         results = self._ask_all(
-            [("step", (clipped[self._rows(j)],), {}) for j in range(len(self._conns))]
+            {j: ("step", (clipped[self._rows(j)],), {}) for j in range(len(self.sizes))}
         )
         observations, rewards, terminated, truncated = (
             np.concatenate([result[k] for result in results]) for k in range(4)
@@ -232,7 +255,7 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return self._on_row(index, "render_env")
 
     def env_attr(self, index: int, name: str) -> Any:
-        """Attribute ``name`` of sub-env ``index`` (an ``AmigoEnv``), pickled back."""
+        """Attribute ``name`` of sub-env ``index`` (an ``AmigoEnv``); pickled back from a worker."""
         return self._on_row(index, "env_attr", name)
 
     def set_env_attr(self, index: int, name: str, value: Any) -> None:
@@ -240,7 +263,8 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._on_row(index, "set_env_attr", name, value)
 
     def call_env(self, index: int, name: str, *args: Any, **kwargs: Any) -> Any:
-        """``getattr(sub_env, name)(*args, **kwargs)`` on sub-env ``index``, pickled back."""
+        """``getattr(sub_env, name)(*args, **kwargs)`` on sub-env ``index``; pickled back from a
+        worker."""
         return self._on_row(index, "call_env", name, *args, **kwargs)
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -248,6 +272,8 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for conn in self._conns:
             with contextlib.suppress(OSError):  # a worker already gone
                 conn.send(("close", (), {}))
+        if self._local is not None:
+            self._local.close()
         for process in self._processes:
             process.join(JOIN_TIMEOUT)
             if process.is_alive():
@@ -278,42 +304,55 @@ class ParallelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._lost is not None:
             raise BackendClosed(self._lost)
 
-    def _ask_all(self, requests: list[Any] | dict[int, Any]) -> list[Any]:
-        """Send worker ``j`` request ``j`` (all at once, so they work in parallel; None sends
-        nothing) and return the answers in order; the first error is raised once every asked
-        worker has answered."""
-        items = dict(enumerate(requests)) if isinstance(requests, list) else requests
-        sent, error = [], None
-        for j, request in items.items():
+    def _ask_all(self, requests: dict[int, Any]) -> list[Any]:
+        """Send each worker shard ``j`` its request ``(method, args, kwargs)`` (None sends
+        nothing and waits for the worker's first answer), call shard 0's request here
+        meanwhile, and return the answers in shard order; the first error is raised once every
+        asked worker has answered."""
+        sent: list[int] = []
+        error: Exception | None = None
+        for j, request in requests.items():
+            if j == 0:
+                continue
             try:
                 if request is not None:
-                    self._conns[j].send(request)
+                    self._conns[j - 1].send(request)
                 sent.append(j)
             except OSError:  # a broken pipe: the worker is gone
                 error = error or self._lose(j)
-        results = []
+        answers: dict[int, Any] = {}
+        try:
+            if 0 in requests:
+                method, args, kwargs = requests[0]
+                answers[0] = getattr(self._local, method)(*args, **kwargs)
+        except Exception as local_error:
+            error = error or local_error
+        except BaseException:
+            if sent:
+                # Ctrl-C while workers answer: their replies would answer the next request.
+                self._lost = "interrupted while the workers were answering; make a new env"
+            raise
         for j in sent:
             try:
-                status, value = self._conns[j].recv()
+                status, value = _receive(self._conns[j - 1])
             except (EOFError, OSError):
                 error = error or self._lose(j)
                 continue
             except BaseException:
-                # Ctrl-C while workers answer: their replies would answer the next request.
                 self._lost = "interrupted while the workers were answering; make a new env"
                 raise
             if status == "error":
                 exc, worker_traceback = value
                 exc.add_note(f"in vector env worker {j}:\n{worker_traceback}")
                 error = error or exc
-            results.append(value)
+            answers[j] = value
         if error is not None:
             raise error
-        return results
+        return [answers[j] for j in sorted(answers)]
 
     def _lose(self, j: int) -> BackendClosed:
-        """Mark the env broken: worker ``j`` is gone; every later call raises."""
-        process = self._processes[j]
+        """Mark the env broken: worker shard ``j`` is gone; every later call raises."""
+        process = self._processes[j - 1]
         process.join(1.0)
         self._lost = f"vector env worker {j} exited (exit code {process.exitcode})"
         return BackendClosed(self._lost)

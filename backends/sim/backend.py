@@ -141,12 +141,6 @@ class SimRobot:
         self.sonar_row, self.snapshot = rows.sonar, rows.snapshot
         self.rows = rows
 
-    def replace_body(self, body: RobotBody) -> None:
-        """Take a fresh physics body (a reset), keeping the state where it is kept."""
-        if self.rows is not None:
-            body.attach(self.rows.body, self.rows.travel)
-        self.body = body
-
     def command(self, cmd: Command) -> None:
         if cmd.op is Op.SETO:
             self.odometry.reset()
@@ -409,10 +403,10 @@ class SimWorld:
             return robot.state
 
     def _place(self, robot: SimRobot, pose: Pose) -> None:
-        """Put a robot at ``pose`` (world frame) with a fresh physics body.
+        """Put a robot at ``pose`` (world frame), its physics body as good as new.
 
-        Fresh bodies and joints carry no warm-started impulses, and removing the old body drops
-        its cached wall contacts with it, so a reset run repeats bit for bit.
+        A renewed body carries no cached wall contacts or warm-started joint impulses from
+        before (``RobotBody.renew``), so a reset run repeats bit for bit.
 
         Raises:
             PlacementError: the robot then stays where it was.
@@ -420,13 +414,12 @@ class SimWorld:
         old = robot.body.pose
         physics = self.physics
         assert physics is not None
-        physics.remove_robot(robot.body)
+        robot.body.renew()
         try:
-            body = physics.add_robot(robot.model, pose.x, pose.y, math.radians(pose.th))
+            physics.place(robot.body, pose.x, pose.y, math.radians(pose.th))
         except PlacementError:
-            robot.replace_body(physics.add_robot(robot.model, *old))
+            physics.place(robot.body, *old)
             raise
-        robot.replace_body(body)
 
     def _place_randomly(self, robot: SimRobot) -> None:
         clearance = robot.model.radius + PLACEMENT_CLEARANCE

@@ -27,6 +27,7 @@ import pymunk
 
 # The property wrappers of pymunk's Body and Space cost several times what the C calls they wrap
 # do; the per-step calls go to the C library directly.
+from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _cp
 
 from amigo_env.errors import PlacementError
@@ -132,38 +133,84 @@ class RobotBody:
         self.shape.friction = 0.3
         self.control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._pivot = pymunk.PivotJoint(self.control, self.body, (0.0, 0.0), (0.0, 0.0))
-        self._pivot.max_bias = 0.0  # velocity matching only: no pull back to the control body
         self._gear = pymunk.GearJoint(self.control, self.body, 0.0, 1.0)
-        self._gear.max_bias = 0.0
         # Friction: the same velocity constraints toward the ground (at rest), but weak.
         ground = space.static_body
         friction = pymunk.PivotJoint(ground, self.body, (0.0, 0.0), (0.0, 0.0))
-        friction.max_bias = 0.0
-        friction.max_force = model.mass * FRICTION_ACCEL
         rot_friction = pymunk.GearJoint(ground, self.body, 0.0, 1.0)
-        rot_friction.max_bias = 0.0
-        rot_friction.max_force = moment * FRICTION_ROT_ACCEL
+        self._joints = (self._pivot, self._gear, friction, rot_friction)
         self.parts: tuple[pymunk.Body | pymunk.Shape | pymunk.Constraint, ...] = (
             self.body,
             self.shape,
             self.control,
-            self._pivot,
-            self._gear,
-            friction,
-            rot_friction,
+            *self._joints,
         )
+        self._friction_force = model.mass * FRICTION_ACCEL
+        self._friction_torque = moment * FRICTION_ROT_ACCEL
         self._drive_force = model.mass * TRACTION_ACCEL
         self._drive_torque = moment * TRACTION_ROT_ACCEL
+        self._space_ptr = space._space
+        self._ground_ptr = ground._body
         self._body_ptr = self.body._body
         self._control_ptr = self.control._body
         self.row = np.zeros(len(kernels.BODY_COLUMNS))
         self.travel_steps = np.zeros((max(substeps, 1), 2))
-        self.row[kernels.BD_REACH_RADIUS] = self.reach_radius
-        self.row[kernels.BD_HALF_BASE] = model.wheel_base / 2.0
-        self.row[kernels.BD_CLEAR_X] = self.row[kernels.BD_CLEAR_Y] = math.nan
-        self.row[BD_ENABLED] = 1.0
+        self._configure_joints()
+        self._start_row()
+
+    def _configure_joints(self) -> None:
+        """Velocity matching only (no pull back to the control body or the ground), with the
+        friction joints' limits; ``apply_traction`` sets the drive joints' limits."""
+        for joint in self._joints:
+            joint.max_bias = 0.0
+        self._joints[2].max_force = self._friction_force
+        self._joints[3].max_force = self._friction_torque
+
+    def _start_row(self) -> None:
+        """The motion state of a new body: at rest at the origin, motors on, no clearance known."""
+        b = self.row
+        b[:] = 0.0
+        b[kernels.BD_REACH_RADIUS] = self.reach_radius
+        b[kernels.BD_HALF_BASE] = self.model.wheel_base / 2.0
+        b[kernels.BD_CLEAR_X] = b[kernels.BD_CLEAR_Y] = math.nan
+        b[BD_ENABLED] = 1.0
+        self.travel_steps[:] = 0.0
         self.apply_traction()
         self.place(0.0, 0.0, 0.0)
+
+    def renew(self) -> None:
+        """Make the body (in its space) as good as new, at rest at the origin.
+
+        A pymunk body remembers its last physics step in three places, each cleared here: the
+        shape leaves and rejoins the space (dropping its cached contacts), the joints are
+        initialized again in place (dropping the impulses that warm-start the next step), and a
+        zero-length position update spends the overlap correction chipmunk would apply at the
+        start of the next step. The control body goes back to the origin. A body renewed at a
+        reset so moves bit for bit as a new one would, without the cost of building one.
+        """
+        space, body, control, ground = (
+            self._space_ptr,
+            self._body_ptr,
+            self._control_ptr,
+            self._ground_ptr,
+        )
+        pivot, gear, friction, rot_friction = (joint._constraint for joint in self._joints)
+        for joint in (pivot, gear, friction, rot_friction):
+            _cp.cpSpaceRemoveConstraint(space, joint)
+        _cp.cpSpaceRemoveShape(space, self.shape._shape)
+        origin = (0.0, 0.0)
+        _cp.cpPivotJointInit(_ffi.cast("cpPivotJoint *", pivot), control, body, origin, origin)
+        _cp.cpGearJointInit(_ffi.cast("cpGearJoint *", gear), control, body, 0.0, 1.0)
+        _cp.cpPivotJointInit(_ffi.cast("cpPivotJoint *", friction), ground, body, origin, origin)
+        _cp.cpGearJointInit(_ffi.cast("cpGearJoint *", rot_friction), ground, body, 0.0, 1.0)
+        _cp.cpSpaceAddShape(space, self.shape._shape)
+        for joint in (pivot, gear, friction, rot_friction):
+            _cp.cpSpaceAddConstraint(space, joint)
+        _cp.cpBodySetPosition(control, origin)
+        _cp.cpBodySetAngle(control, 0.0)
+        _cp.cpBodyUpdatePosition(body, 0.0)  # zeroes the body's bias velocities
+        self._configure_joints()
+        self._start_row()
 
     def attach(self, row: np.ndarray, travel_steps: np.ndarray) -> None:
         """Keep the state in ``row`` and ``travel_steps`` (of many-robot arrays) from now on."""

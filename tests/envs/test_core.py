@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import gymnasium
 import numpy as np
@@ -199,6 +201,34 @@ def test_close_twice_and_step_after_close() -> None:
     assert env.backend.closed
     with pytest.raises(ResetNeeded):
         env.step(np.zeros(2))
+
+
+_LEFT_OPEN = """
+import atexit
+
+def report():
+    from backends.base import open_backends
+    print("open at exit:", len(open_backends()))
+
+atexit.register(report)  # registered first, so it runs after amigo_env's own exit handler
+
+import gymnasium
+import numpy as np
+import amigo_env
+
+env = gymnasium.make("amigo_env/Wander-v0", world="box")
+env.reset(seed=0)
+env.step(np.array([0.5, 0.0], dtype=np.float32))
+"""
+
+
+def test_an_env_left_open_is_stopped_and_closed_when_the_program_exits() -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", _LEFT_OPEN], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert "open at exit: 0" in done.stdout
+    assert "error while closing" not in done.stderr
 
 
 def test_collision_terminates_with_penalty() -> None:

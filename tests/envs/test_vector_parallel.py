@@ -94,10 +94,16 @@ def test_partial_reset_per_shard_and_sub_env_access() -> None:
         assert env.call_env(2, "render").shape == single.render_env(2).shape
         with pytest.raises(ValueError, match=r"index must be in \[0, 3\)"):
             env.render_env(3)
-        # What cannot travel between processes is an error, and the worker carries on.
+        # Rows of shard 0 live in this process; what cannot travel from a worker is an error,
+        # and the worker carries on.
+        assert env.env_attr(0, "backend") is env._local.envs[0].backend
         with pytest.raises(TypeError, match="pickle"):
-            env.env_attr(0, "backend")
-        assert env.env_attr(0, "dt") == 0.1
+            env.env_attr(2, "backend")
+        assert env.env_attr(2, "dt") == 0.1
+        # A worker's exception is raised here, with the worker's traceback.
+        with pytest.raises(ValueError, match="action must be finite") as raised:
+            env.call_env(2, "step", np.array([np.nan, 0.0], dtype=np.float32))
+        assert any("in vector env worker 2" in note for note in raised.value.__notes__)
     finally:
         env.close()
         single.close()
@@ -108,10 +114,9 @@ def test_bad_arguments_are_named() -> None:
         make(2, 3)
     with pytest.raises(ValueError, match="workers must be an integer in"):
         make(2, 0)
-    # A shard's own error comes back from its worker, with the worker's traceback.
-    with pytest.raises(ConfigError, match="unknown task") as raised:
+    # A shard's own error, and the workers started for the others are joined.
+    with pytest.raises(ConfigError, match="unknown task"):
         make(2, 2, task="dance")
-    assert any("in vector env worker" in note for note in raised.value.__notes__)
     with pytest.raises(UnknownWorldError, match="no such file"):
         make(2, 2, world="no/such/room.map")
 
@@ -137,7 +142,7 @@ def test_bad_actions_name_the_row_and_the_env_keeps_working() -> None:
 def test_a_dead_worker_is_reported_and_close_still_works() -> None:
     env = make(2, 2)
     env.reset(seed=0)
-    victim = env._processes[1]
+    victim = env._processes[0]  # shard 1's
     os.kill(victim.pid, signal.SIGKILL)
     victim.join(5)
     with pytest.raises(BackendClosed, match="worker 1 exited"):
@@ -158,11 +163,11 @@ def test_ctrl_c_while_workers_answer_breaks_the_env_cleanly() -> None:
     previous = signal.signal(signal.SIGALRM, interrupt)
     try:
         env.reset(seed=0)
-        env.set_env_attr(0, "pause", time.sleep)  # a sub-env "method" that keeps worker 0 busy
+        env.set_env_attr(1, "pause", time.sleep)  # a sub-env "method" that keeps worker 1 busy
         signal.setitimer(signal.ITIMER_REAL, 0.1)
         with pytest.raises(KeyboardInterrupt):
-            env.call_env(0, "pause", 1.0)
-        # Worker 0's late reply must not pass for the answer to the next request.
+            env.call_env(1, "pause", 1.0)
+        # Worker 1's late reply must not pass for the answer to the next request.
         with pytest.raises(BackendClosed, match="interrupted"):
             env.step(np.zeros((2, 2), dtype=np.float32))
     finally:
