@@ -1051,6 +1051,25 @@ def body_measure(b, travel, x, y, th, dt):
     b[BD_RIGHT_STALLED] = 1.0 if b[BD_RIGHT_HELD] >= STALL_TIME else 0.0
 
 
+@kernel
+def body_start_dynamics(b, fraction, dt):
+    """Begin a cycle of physics substeps (no wheel travel booked yet); the control body's
+    velocity for the first substep, centred at ``fraction`` of the cycle (see ``body_drive``)."""
+    b[BD_STEPS] = 0.0
+    return body_drive(b, fraction, dt)
+
+
+@kernel
+def body_step_taken(b, travel, x, y, th, dt, fraction):
+    """Book the substep just taken (see ``body_measure``); the control body's velocity for the
+    next substep, centred at ``fraction`` of the cycle, or zeros when ``fraction`` < 0 (the
+    cycle's last substep was taken)."""
+    body_measure(b, travel, x, y, th, dt)
+    if fraction < 0.0:
+        return 0.0, 0.0, 0.0
+    return body_drive(b, fraction, dt)
+
+
 # --------------------------------------------------------------------------- cycle ends
 # What a robot's ``RobotState`` of the last cycle is built from, one float row: taken when the
 # cycle ends, so later commands do not change it. ``serial`` counts the rows taken.

@@ -279,21 +279,25 @@ class RobotBody:
         """Follow the ramped setpoints exactly for one cycle (see ``free``)."""
         kernels.body_kinematic(self.row, self.travel_steps, cycle)
 
-    def start_dynamics(self) -> None:
-        """Begin a cycle of physics steps: no wheel travel booked yet."""
-        self.row[BD_STEPS] = 0.0
-
-    def drive(self, fraction: float, dt: float) -> None:
-        """Set the control body for the substep centred at ``fraction`` of the cycle."""
-        vx, vy, w = kernels.body_drive(self.row, fraction, dt)
+    def start_dynamics(self, fraction: float, dt: float) -> None:
+        """Begin a cycle of physics substeps of ``dt`` s: no wheel travel booked yet, the control
+        body set for the first substep, centred at ``fraction`` of the cycle."""
+        vx, vy, w = kernels.body_start_dynamics(self.row, fraction, dt)
         _cp.cpBodySetVelocity(self._control_ptr, (vx, vy))
         _cp.cpBodySetAngularVelocity(self._control_ptr, w)
 
-    def measure(self, dt: float) -> None:
-        """Read the body's motion over the step just taken: wheel travel, speeds, stall flags."""
+    def step_taken(self, dt: float, fraction: float) -> None:
+        """Read the body's motion over the substep just taken (wheel travel, speeds, stall
+        flags), then set the control body for the next substep, centred at ``fraction`` of the
+        cycle (none when ``fraction`` < 0)."""
         position = _cp.cpBodyGetPosition(self._body_ptr)
         th = _cp.cpBodyGetAngle(self._body_ptr)
-        kernels.body_measure(self.row, self.travel_steps, position.x, position.y, th, dt)
+        vx, vy, w = kernels.body_step_taken(
+            self.row, self.travel_steps, position.x, position.y, th, dt, fraction
+        )
+        if fraction >= 0.0:
+            _cp.cpBodySetVelocity(self._control_ptr, (vx, vy))
+            _cp.cpBodySetAngularVelocity(self._control_ptr, w)
 
 
 class Physics:
@@ -409,14 +413,12 @@ class Physics:
         robots = self.robots
         space = self.space._space
         for robot in robots:
-            robot.start_dynamics()
-        for k in range(n):
-            fraction = (k + 0.5) / n
-            for robot in robots:
-                robot.drive(fraction, dt)
+            robot.start_dynamics(0.5 / n, dt)
+        for k in range(1, n + 1):
             _cp.cpSpaceStep(space, dt)
+            following = (k + 0.5) / n if k < n else -1.0  # the next substep's centre
             for robot in robots:
-                robot.measure(dt)
+                robot.step_taken(dt, following)
 
     @staticmethod
     def circles(robots: list[RobotBody]) -> np.ndarray:
