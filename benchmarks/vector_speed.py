@@ -18,7 +18,7 @@ robots, same PPO settings.
 
 Prints medians and ratios. Target: >= 100,000 env steps per second (100x IR-SIM) at the best N.
 
-    .venv/bin/python benchmarks/vector_speed.py [--sizes 1 16 64 256] [--env-steps 20000]
+    .venv/bin/python benchmarks/vector_speed.py [--sizes 1 16 64 256 1024] [--env-steps 40000]
 """
 
 from __future__ import annotations
@@ -90,8 +90,8 @@ def ppo_rate(vec: str, num_envs: int, steps: int, workers: int = 1) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256])
-    parser.add_argument("--env-steps", type=int, default=20_000, help="env steps per run")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
+    parser.add_argument("--env-steps", type=int, default=40_000, help="env steps per run")
     parser.add_argument("--runs", type=int, default=3, help="runs of each (median)")
     parser.add_argument("--async-max", type=int, default=16, help="largest async vector env")
     parser.add_argument(
