@@ -405,8 +405,9 @@ class SimWorld:
     def _place(self, robot: SimRobot, pose: Pose) -> None:
         """Put a robot at ``pose`` (world frame), its physics body as good as new.
 
-        A renewed body carries no cached wall contacts or warm-started joint impulses from
-        before (``RobotBody.renew``), so a reset run repeats bit for bit.
+        A renewed body carries nothing of its earlier physics steps (cached wall contacts,
+        warm-started joint impulses, pending overlap correction; see ``RobotBody.renew``), so a
+        reset run repeats bit for bit.
 
         Raises:
             PlacementError: the robot then stays where it was.
