@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import time
@@ -117,6 +118,7 @@ def test_bad_arguments_are_named() -> None:
     # A shard's own error, and the workers started for the others are joined.
     with pytest.raises(ConfigError, match="unknown task"):
         make(2, 2, task="dance")
+    assert not [p for p in multiprocessing.active_children() if p.name == "amigo-vector-worker"]
     with pytest.raises(UnknownWorldError, match="no such file"):
         make(2, 2, world="no/such/room.map")
 
