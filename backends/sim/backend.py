@@ -104,7 +104,6 @@ class SimRobot:
         self.sonar_row = np.full(model.sonar_count, model.sonar_max_range)  # the latest ranges
         self.snapshot = np.zeros(len(kernels.SNAPSHOT_COLUMNS))
         self.snapshot[SN_BATTERY] = model.battery
-        self.rows: RobotRows | None = None
         self._state: RobotState | None = None
         self._state_serial = -1.0
         self.take_snapshot()
@@ -139,7 +138,6 @@ class SimRobot:
         rows.sonar[:] = self.sonar_row
         rows.snapshot[:] = self.snapshot
         self.sonar_row, self.snapshot = rows.sonar, rows.snapshot
-        self.rows = rows
 
     def command(self, cmd: Command) -> None:
         if cmd.op is Op.SETO:

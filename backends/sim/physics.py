@@ -136,9 +136,9 @@ class RobotBody:
         self._gear = pymunk.GearJoint(self.control, self.body, 0.0, 1.0)
         # Friction: the same velocity constraints toward the ground (at rest), but weak.
         ground = space.static_body
-        friction = pymunk.PivotJoint(ground, self.body, (0.0, 0.0), (0.0, 0.0))
-        rot_friction = pymunk.GearJoint(ground, self.body, 0.0, 1.0)
-        self._joints = (self._pivot, self._gear, friction, rot_friction)
+        self._friction = pymunk.PivotJoint(ground, self.body, (0.0, 0.0), (0.0, 0.0))
+        self._rot_friction = pymunk.GearJoint(ground, self.body, 0.0, 1.0)
+        self._joints = (self._pivot, self._gear, self._friction, self._rot_friction)
         self.parts: tuple[pymunk.Body | pymunk.Shape | pymunk.Constraint, ...] = (
             self.body,
             self.shape,
@@ -163,8 +163,8 @@ class RobotBody:
         friction joints' limits; ``apply_traction`` sets the drive joints' limits."""
         for joint in self._joints:
             joint.max_bias = 0.0
-        self._joints[2].max_force = self._friction_force
-        self._joints[3].max_force = self._friction_torque
+        self._friction.max_force = self._friction_force
+        self._rot_friction.max_force = self._friction_torque
 
     def _start_row(self) -> None:
         """The motion state of a new body: at rest at the origin, motors on, no clearance known."""
