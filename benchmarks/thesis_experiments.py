@@ -14,9 +14,10 @@ one:
   fixed search.
 
 Imports every real log of ``../shared/data`` (pseudo-sonar from the laser, simulated odometry with
-three seeds, and perfect odometry) and maps each with odometry alone, with ours, the particle
-filter and the pose graph, and with each of them after the rectilinear heading prior
-(``slam.rectilinear``; in the rooms, ours and the pose graph).
+three seeds at the importer's default preset and at ``default``, and perfect odometry) and maps
+each as ``amigo slam`` does, with odometry alone, with ours, the particle filter and the pose
+graph, and with each of them after the rectilinear heading prior (``slam.rectilinear``; in the
+rooms, ours and the pose graph).
 
 Then writes ``docs/experiments.md`` (tables of ATE, final error, heading error, map score, seconds)
 and its figures under ``docs/figures/``.
@@ -41,10 +42,16 @@ import numpy as np
 
 from amigo_env.colours import ESTIMATE, TRUE_PATH, mpl
 from amigo_env.recording import Log, read_log
-from slam.carmen import import_carmen
+from slam.carmen import IMPORT_ODOMETRY_NOISE, import_carmen
 from slam.localization import THESIS, THESIS_HALF_ANGLE_DEG, LocalizationConfig
 from slam.mapping import MappingResult, map_log
-from slam.offline import ODOMETRY_BOUNDS, long_range_options, rectilinear_for, world_walls
+from slam.offline import (
+    ODOMETRY_BOUNDS,
+    long_range_options,
+    method_config,
+    rectilinear_for,
+    world_walls,
+)
 from slam.particle_filter import ParticleFilterConfig
 from slam.pose_graph import PoseGraphConfig
 from slam.record import record_sim
@@ -66,6 +73,9 @@ REAL_DATA = next(
 of its worktrees."""
 REAL_SEEDS = (1, 2, 3)
 """Seeds of the simulated odometry error on the real logs."""
+REAL_PRESETS = (IMPORT_ODOMETRY_NOISE, "default")
+"""The odometry error presets the real logs are imported at: the importer's default (the full
+tables) and the hand-chosen ``default`` of the simulated rooms (the ratios only)."""
 
 OURS = LocalizationConfig()
 ODOMETRY = LocalizationConfig(enabled=False)
@@ -302,20 +312,25 @@ def figure_open_area(log: Log, runs: dict[str, MappingResult], path: Path) -> No
     plt.close(fig)
 
 
-def import_real_logs(tmp: Path) -> dict[str, dict[str, Log]]:
-    """Every shared real log imported with each of ``REAL_SEEDS`` (default odometry noise) and
-    once with perfect odometry; keys ``"seed N"`` and ``"perfect"``."""
+def import_real_logs(tmp: Path, preset: str, perfect: bool) -> dict[str, dict[str, Log]]:
+    """Every shared real log imported at the odometry error ``preset`` with each of
+    ``REAL_SEEDS`` and, if ``perfect``, once with perfect odometry; keys ``"seed N"`` and
+    ``"perfect"``."""
     out: dict[str, dict[str, Log]] = {}
     for source in sorted(REAL_DATA.glob("*-corrected.log.gz")):
         name = source.name.removesuffix("-corrected.log.gz")
         out[name] = {}
         for seed in REAL_SEEDS:
-            path = tmp / f"{name}-{seed}.jsonl"
+            path = tmp / f"{name}-{preset}-{seed}.jsonl"
             _timed(
-                f"import {name} seed {seed}",
-                lambda src=source, p=path, s=seed: import_carmen(src, p, seed=s),
+                f"import {name} {preset} seed {seed}",
+                lambda src=source, p=path, s=seed: import_carmen(
+                    src, p, odometry_noise=preset, seed=s
+                ),
             )
             out[name][f"seed {seed}"] = read_log(path)
+        if not perfect:
+            continue
         path = tmp / f"{name}-perfect.jsonl"
         _timed(
             f"import {name} perfect",
@@ -325,42 +340,45 @@ def import_real_logs(tmp: Path) -> dict[str, dict[str, Log]]:
     return out
 
 
-REAL_METHODS = {
-    "ours": OURS,
-    "rbpf": RBPF,
-    "graph": GRAPH,
-    "ours + rectilinear": OURS,
-    "rbpf + rectilinear": RBPF,
-    "graph + rectilinear": GRAPH,
-}
+REAL_METHODS = (
+    "ours",
+    "rbpf",
+    "graph",
+    "ours + rectilinear",
+    "rbpf + rectilinear",
+    "graph + rectilinear",
+)
 """The methods of the real-data table; those named ``+ rectilinear`` map from the odometry the
 rectilinear heading prior corrected."""
 
 
-def map_real_log(name: str, logs: dict[str, Log]) -> dict[str, MappingResult]:
-    """Odometry only and each of ``REAL_METHODS`` on each seed; each method from perfect
-    odometry (not told that the odometry is exact: no odometry bound, the default motion and
-    odometry models); and the particle filter on seed 1 with readings up to
-    ``LONG_RANGE_MM``."""
+def real_config(
+    method: str, log: Log, key: str
+) -> LocalizationConfig | ParticleFilterConfig | PoseGraphConfig:
+    """A ``REAL_METHODS`` method's configuration for ``log``, as ``amigo slam`` makes it: the
+    odometry model the log's header names (``slam.offline.method_config``), except from perfect
+    odometry (``key`` ``"perfect"``), which is not told that its odometry is exact: no odometry
+    bound, the ``default`` preset's motion and odometry models."""
+    base = method.removesuffix(" + rectilinear")
+    return method_config(base, log, "unknown" if key == "perfect" else "auto")[0]
+
+
+def map_real_log(
+    name: str, logs: dict[str, Log], long_readings: bool = True
+) -> dict[str, MappingResult]:
+    """Odometry only and each of ``REAL_METHODS`` on each seed and from perfect odometry (see
+    ``real_config``); and, if ``long_readings``, the particle filter on seed 1 with readings up
+    to ``LONG_RANGE_MM``."""
     out: dict[str, MappingResult] = {}
     for key, log in logs.items():
-        for method in ("ours + rectilinear", "rbpf + rectilinear", "graph + rectilinear"):
+        for method in REAL_METHODS:
+            config = real_config(method, log, key)
+            prior = rectilinear_for(config) if method.endswith("+ rectilinear") else None
             out[f"{method} {key}"] = _timed(
                 f"{name} {key}: {method}",
-                lambda lg=log, m=method: map_log(
-                    lg, config=REAL_METHODS[m], rectilinear=rectilinear_for(REAL_METHODS[m])
-                ),
+                lambda lg=log, c=config, p=prior: map_log(lg, config=c, rectilinear=p),
             )
         if key == "perfect":
-            out["perfect"] = _timed(
-                f"{name} perfect: ours", lambda lg=log: map_log(lg, config=OURS)
-            )
-            out["rbpf perfect"] = _timed(
-                f"{name} perfect: rbpf", lambda lg=log: map_log(lg, config=RBPF)
-            )
-            out["graph perfect"] = _timed(
-                f"{name} perfect: graph", lambda lg=log: map_log(lg, config=GRAPH)
-            )
             continue
         out[f"odometry {key}"] = _timed(
             f"{name} {key}: odometry", lambda lg=log: map_log(lg, config=ODOMETRY)
@@ -369,16 +387,14 @@ def map_real_log(name: str, logs: dict[str, Log]) -> dict[str, MappingResult]:
             f"{name} {key}: odometry + rectilinear",
             lambda lg=log: map_log(lg, config=ODOMETRY, rectilinear=RECTILINEAR),
         )
-        out[f"ours {key}"] = _timed(f"{name} {key}: ours", lambda lg=log: map_log(lg, config=OURS))
-        out[f"rbpf {key}"] = _timed(f"{name} {key}: rbpf", lambda lg=log: map_log(lg, config=RBPF))
-        out[f"graph {key}"] = _timed(
-            f"{name} {key}: graph", lambda lg=log: map_log(lg, config=GRAPH)
-        )
+    if not long_readings:
+        return out
     first = logs[f"seed {REAL_SEEDS[0]}"]
     sensor = SonarModel(first.sonar_poses, **long_range_options(LONG_RANGE_MM))
+    rbpf = real_config("rbpf", first, "seed")
     out["rbpf long"] = _timed(
         f"{name} seed {REAL_SEEDS[0]}: rbpf, long readings",
-        lambda: map_log(first, config=RBPF, sensor=sensor),
+        lambda: map_log(first, config=rbpf, sensor=sensor),
     )
     return out
 
@@ -424,7 +440,7 @@ def real_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
         for method in REAL_METHODS:
             ms = [runs[f"{method} {k}"].metrics for k in seeds]
             ratios = [m["ate_ratio"] for m in ms]
-            perfect = runs["perfect" if method == "ours" else f"{method} perfect"].metrics
+            perfect = runs[f"{method} perfect"].metrics
             rows.append(
                 f"| {name} | {ms[0]['sweeps']} | {path:.0f} | {med(odo, 'ate_rmse_mm'):.0f} | "
                 f"{method} | {med(ms, 'ate_rmse_mm'):.0f} | "
@@ -435,6 +451,25 @@ def real_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
                 f"{med(ms, 'rpe_rotation_deg_per_m'):.2f} "
                 f"| {perfect['ate_rmse_mm']:.0f} | {med(ms, 'seconds'):.1f} |"
             )
+    return rows
+
+
+def preset_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
+    """ATE / odometry of each of ``REAL_METHODS`` per log: the median over the seeds and, in
+    brackets, each seed's."""
+    rows = [
+        "| log | odometry ATE (mm) | " + " | ".join(REAL_METHODS) + " |",
+        "|---|---|" + "---|" * len(REAL_METHODS),
+    ]
+    for name, runs in real.items():
+        seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+        odometry = np.median([runs[f"odometry {k}"].metrics["ate_rmse_mm"] for k in seeds])
+        cells = []
+        for method in REAL_METHODS:
+            ratios = [runs[f"{method} {k}"].metrics["ate_ratio"] for k in seeds]
+            each = ", ".join(f"{r:.2f}" for r in ratios)
+            cells.append(f"{np.median(ratios):.2f} ({each})")
+        rows.append(f"| {name} | {odometry:.0f} | " + " | ".join(cells) + " |")
     return rows
 
 
@@ -532,7 +567,10 @@ def main() -> None:
                 )
                 seeded[room].append(read_log(path))
             logs[room] = seeded[room][0]
-        real = {} if args.no_real else import_real_logs(Path(tmp))
+        real = {} if args.no_real else import_real_logs(Path(tmp), REAL_PRESETS[0], perfect=True)
+        at_default = (
+            {} if args.no_real else import_real_logs(Path(tmp), REAL_PRESETS[1], perfect=False)
+        )
 
     results: dict[str, dict[str, MappingResult]] = {}
     for name, log in logs.items():
@@ -573,6 +611,10 @@ def main() -> None:
                 )
 
     real_results = {name: map_real_log(name, runs) for name, runs in real.items()}
+    default_results = {
+        name: map_real_log(f"{name} {REAL_PRESETS[1]}", runs, long_readings=False)
+        for name, runs in at_default.items()
+    }
     if real_results:
         figure_real_maps(real_results, FIGURES / "maps_real_logs.png")
     figure_maps(results, FIGURES / "maps_localization.png")
@@ -580,11 +622,20 @@ def main() -> None:
     figure_search(search["room2"], "room2", FIGURES / "search_space_room2.png")
     figure_errors(results, FIGURES / "error_over_time.png")
     figure_open_area(logs["room2"], results["room2"], FIGURES / "open_area.png")
-    write_report(args, logs, results, search, ratios, real_results, time.perf_counter() - started)
+    write_report(
+        args,
+        logs,
+        results,
+        search,
+        ratios,
+        real_results,
+        default_results,
+        time.perf_counter() - started,
+    )
     print(f"wrote {args.out} and {FIGURES}/ in {time.perf_counter() - started:.0f} s")
 
 
-def write_report(args, logs, results, search, ratios, real, seconds) -> None:
+def write_report(args, logs, results, search, ratios, real, at_default, seconds) -> None:
     lines = [
         "# The thesis's SLAM experiments, reproduced",
         "",
@@ -604,9 +655,12 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
         lines.append(
             f"- Real logs: {', '.join(real)} from `../shared/data` (`amigo import-carmen`): "
             "pseudo-sonar from the laser for the six front transducers, the corrected laser "
-            f"poses as truth, simulated `default` odometry with seeds "
-            f"{', '.join(map(str, REAL_SEEDS))}, and once perfect odometry (`--odometry-noise "
-            "none`)."
+            f"poses as truth, simulated odometry at the importer's default preset, "
+            f"`{REAL_PRESETS[0]}` (calibrated on a real robot's published errors), and at the "
+            f"rooms' `{REAL_PRESETS[1]}` with seeds {', '.join(map(str, REAL_SEEDS))}, and "
+            "once perfect odometry (`--odometry-noise none`). Each method is configured as "
+            "`amigo slam` configures it: the odometry bound and motion model of the preset the "
+            "log's header names (`slam.offline.method_config`)."
         )
     lines += [
         "- ATE: RMSE of the position error against the true trajectory, with no re-alignment "
@@ -708,7 +762,8 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
         "What each simulated preset (`backends.sim.odometry.ODOMETRY_PRESETS`, the importer's "
         "`--odometry-noise`) drifts: 95th percentiles over 40 seeds of an AmigoBot driving "
         "10 m straight and turning four times on the spot (`slam.offline.ODOMETRY_BOUNDS`, "
-        "measured again by `tests/slam/test_offline.py`). The importer's default is `default`. "
+        "measured again by `tests/slam/test_offline.py`). The importer's default is "
+        f"`{IMPORT_ODOMETRY_NOISE}`; the simulator's, and the rooms' here, `default`. "
         "`labmate-borenstein1996` is calibrated on published measurements (a TRC LabMate's "
         "wheel mismatch and wheel base error before its UMBmark calibration, Borenstein and Feng "
         "1996, and per-wheel random errors from Chong and Kleeman 1997; docs/recording.md gives "
@@ -727,13 +782,14 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
         lines += [
             "## Real logs",
             "",
-            "Medians over the seeds of the simulated odometry error (default preset); ours with "
-            "its defaults (no odometry bound: the search grows by a cell and a degree per "
-            "1.5 m), rbpf with its defaults. Perfect odometry: the same log imported with "
+            f"Medians over the seeds of the simulated odometry error (`{REAL_PRESETS[0]}`, the "
+            "importer's default); each method with the odometry model of that preset (ours: "
+            "its corrections bounded by the preset's drift; rbpf: its motion model; graph: its "
+            "odometry errors scaled). Perfect odometry: the same log imported with "
             "`--odometry-noise none`, mapped by each method without being told the odometry "
-            "is exact (the never-worse check: it must stay within 100 mm; the particle filter's "
-            "motion model spreads its particles as the `default` preset would, and its "
-            "odometry particle has to win).",
+            "is exact (the never-worse check: it must stay within 100 mm; no bound, the "
+            "particle filter's motion model spreads its particles as the `default` preset "
+            "would, and its odometry particle has to win).",
             "",
             *real_rows(real),
             "",
@@ -754,6 +810,15 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
             "refused by the filter's gate (taken < seen).",
             "",
             *rectilinear_rows(real),
+            "",
+            f"### At the `{REAL_PRESETS[1]}` preset",
+            "",
+            f"The same logs imported at `{REAL_PRESETS[1]}` (the rooms' preset, chosen by hand: "
+            "more heading drift per metre and position error than the calibrated one, less "
+            "per turn), each method with that preset's odometry model. ATE / odometry, the "
+            "median over the seeds and each seed's:",
+            "",
+            *preset_rows(at_default),
             "",
             "### Long sonar readings",
             "",

@@ -17,8 +17,9 @@ import makes what an AmigoBot would have recorded on the same path:
   ``robot_frontlaser_offset`` (0 in the Intel log), in mm and degrees.
 - **odometry**: the true motion between two scans, driven through the simulator's odometry model
   (``backends.sim.odometry``) as rotate, straight, rotate wheel travels, so it carries the same
-  seeded systematic and random error as a simulated run. Odometry (0, 0, 0) is the first scan's
-  true pose (the header's ``start_pose``).
+  seeded systematic and random error as a simulated run, by default that of
+  ``IMPORT_ODOMETRY_NOISE``, a preset calibrated on published measurements of a real robot.
+  Odometry (0, 0, 0) is the first scan's true pose (the header's ``start_pose``).
 
 Record times are the scan timestamps minus the first one; ``sweep_period`` is their median
 interval. Scans whose timestamp is not after the previous scan's are dropped (the Intel log has
@@ -51,6 +52,10 @@ log = logging.getLogger(__name__)
 
 LASER_FOV_DEG = 180.0
 """Field of view of a CARMEN ``FLASER`` scan, centred on the robot's heading (deg)."""
+
+IMPORT_ODOMETRY_NOISE = "labmate-borenstein1996"
+"""The odometry error preset of an import that names none: the one calibrated on a real robot's
+published systematic and random odometry errors (docs/recording.md), not one chosen by hand."""
 
 STEP_MM = 50.0
 """Longest straight stretch fed to the odometry model at once (mm), so that a systematic wheel
@@ -363,7 +368,7 @@ def import_carmen(
     out: str | Path,
     *,
     model: str | RobotModel = "amigo-sh",
-    odometry_noise: str = "default",
+    odometry_noise: str = IMPORT_ODOMETRY_NOISE,
     seed: int | None = None,
     max_scans: int | None = None,
 ) -> Path:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from slam.carmen import import_carmen
+from slam.carmen import IMPORT_ODOMETRY_NOISE, import_carmen
 
 HELP = "convert a CARMEN laser log (FLASER scans) into a recording with pseudo-sonar"
 
@@ -16,9 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="the recording to write (.jsonl)")
     parser.add_argument(
         "--odometry-noise",
-        default="default",
+        default=IMPORT_ODOMETRY_NOISE,
         help="odometry error preset: none, default, high or labmate-borenstein1996 "
-        "(default: %(default)s)",
+        "(default: %(default)s, calibrated on a real robot)",
     )
     parser.add_argument("--seed", type=int, default=None, help="seed of the odometry error")
     parser.add_argument("--model", default="amigo-sh", help="robot model (default: %(default)s)")

@@ -12,7 +12,7 @@ from amigo_env.errors import ConfigError, LogFormatError
 from amigo_env.models import AMIGO_SH
 from amigo_env.recording import read_log
 from amigo_env.state import Pose
-from slam.carmen import SCAN_ORDER_PERIOD, import_carmen, read_carmen
+from slam.carmen import IMPORT_ODOMETRY_NOISE, SCAN_ORDER_PERIOD, import_carmen, read_carmen
 from slam.localization import LocalizationConfig
 from slam.mapping import map_log
 from slam.offline import ODOMETRY_BOUNDS, bounded_by_odometry
@@ -69,7 +69,7 @@ def test_header(imported: Path) -> None:
     assert header["model"] == "amigo-sh"
     assert header["world"] is None
     assert header["seed"] == 5
-    assert header["odometry_noise"] == "default"
+    assert header["odometry_noise"] == IMPORT_ODOMETRY_NOISE == "labmate-borenstein1996"
     assert header["missing_sonars"] == [6, 7]
     assert "intel-excerpt.log.gz" in header["source"]
 
