@@ -307,7 +307,8 @@ def map_log(
         matches kept), ``resamplings`` for the particle filter, ``graph_nodes`` and
         ``heading_drift_deg_per_m`` (the estimated calibration) for the pose graph;
         ``wall_runs`` and ``wall_runs_accepted`` (wall directions the heading prior saw and
-        took) with ``rectilinear``.
+        took) and ``wall_range_mm`` (the range of the echoes it traced them from:
+        ``RectilinearConfig.sparse_range_mm`` where the walls are sparse) with ``rectilinear``.
     """
     if rectilinear == "default":
         rectilinear = RectilinearConfig() if config is None and DEFAULT_RECTILINEAR else None
@@ -329,6 +330,7 @@ def map_log(
         counts_rectilinear = {
             "wall_runs": len(compass.wall_runs),
             "wall_runs_accepted": sum(run.accepted for run in compass.wall_runs),
+            "wall_range_mm": compass.max_range_mm,
         }
     if isinstance(config, ParticleFilterConfig):
         result, counts = _run_particle_filter(feed, config, sensor, start, odometry, progress)

@@ -45,11 +45,15 @@ Where walls are not at right angles the resultant test and the gate refuse them 
 passes unchanged; where most walls are, the few others are refused as outliers. The sonars'
 walls count only within the sensor model's range (1 m by default): longer pseudo-sonar echoes
 from laser logs land off the transducer's axis often enough to fool the test against exact
-odometry (docs/experiments.md).
+odometry (docs/experiments.md). Only where those walls are sparse (``min_walls_per_m``) does
+``correct_log`` trace them again within ``sparse_range_mm`` (3 m), asking stronger evidence for
+drift (``sparse_min_evidence_nats``); a compass fed sweep by sweep cannot know that in advance
+and keeps the sensor model's range.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, fields
@@ -63,9 +67,10 @@ DEFAULT_RECTILINEAR = True
 heading prior unless told not to (``amigo slam --no-rectilinear``,
 ``SlamObservation(rectilinear=False)``, ``map_log`` given a ``config``): medians over seeds 1-3
 of docs/experiments.md, ``ours`` with the prior meets 6 of the 7 targets (all but Freiburg 101,
-whose walls the sonars rarely trace within 1 m), ``ours`` without it 2 (the rooms), and with it
-no seed of any log maps worse than odometry. The other methods take the prior only when asked
-(``--rectilinear``); ``thesis`` never does."""
+whose walls the sonars rarely trace within 1 m, and within 3 m give it 1.00, 0.11, 1.00),
+``ours`` without it 2 (the rooms), and with it no seed of any log maps worse than odometry; at
+``labmate-borenstein1996``'s error it meets all five real logs' (docs/recording.md). The other
+methods take the prior only when asked (``--rectilinear``); ``thesis`` never does."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +131,24 @@ class RectilinearConfig:
             travelled up to the one the walls asked for at that point (a steady drift), instead
             of leaving the path before it uncorrected: on CSAIL the walls decide after 103 m, at
             a correction of 56-74 deg.
+        sparse_range_mm: ``correct_log`` traces the walls again from echoes under this range
+            (mm) where those under ``max_range_mm`` give fewer than ``min_walls_per_m`` wall
+            directions per metre travelled (None: never). Freiburg 101's sonars trace no wall
+            within 1 m, Orebro's 4 in 221 m, where CSAIL's trace one every 17 m and Intel's and
+            Seattle's one every 4-8 m: on those the long echoes, which land off the
+            transducer's axis, fool the test against exact odometry (CSAIL from perfect
+            odometry ends 15-17 m off with walls traced to 1.5-3 m), on the sparse logs they
+            do not (0 mm at 3 m, 3.5 m off at 4 m on Freiburg 101).
+        min_walls_per_m: fewest wall directions per metre travelled, traced within
+            ``max_range_mm``, below which the walls are traced within ``sparse_range_mm``.
+        sparse_min_evidence_nats: ``min_evidence_nats`` for the walls traced within
+            ``sparse_range_mm``. From perfect odometry the first 44 m of Freiburg 101 (the
+            excerpt in tests/data) give 15.7 nats for drift: two runs seen at once on a wall
+            13 deg off the axes; 20 is the round value above it. Against 10, ATE / odometry
+            of the prior alone at ``labmate-borenstein1996``'s error, seeds 1-3: Freiburg 101
+            0.14, 0.12, 0.17 (0.10, 0.23, 0.18), Orebro 0.18, 0.29, 0.73 (0.18, 0.51, 1.21); at
+            ``default``'s: Freiburg 101 1.00, 0.11, 1.00 (0.05, 0.13, 0.46), Orebro 0.13, 0.07,
+            0.34 (0.13, 0.32, 0.21).
     """
 
     max_range_mm: float | None = None
@@ -150,12 +173,19 @@ class RectilinearConfig:
     max_slew_deg_per_m: float | None = 2.0
     drift_hypotheses: int = 13
     whole_log_decision: bool = True
+    sparse_range_mm: float | None = 3000.0
+    min_walls_per_m: float = 0.03
+    sparse_min_evidence_nats: float = 20.0
 
     def __post_init__(self) -> None:
         counts = ("max_missing", "min_points", "min_runs", "drift_hypotheses")
         for f in fields(self):
             value = getattr(self, f.name)
-            if value is None and f.name in ("max_range_mm", "max_slew_deg_per_m"):
+            if value is None and f.name in (
+                "max_range_mm",
+                "max_slew_deg_per_m",
+                "sparse_range_mm",
+            ):
                 continue
             if f.name == "whole_log_decision":
                 if not isinstance(value, bool):
@@ -180,6 +210,7 @@ class RectilinearConfig:
             "gate_sigmas",
             "max_innovation_deg",
             "max_slew_deg_per_m",
+            "sparse_range_mm",
         )
         for name in positive:
             value = getattr(self, name)
@@ -422,6 +453,16 @@ class WallCompass:
         self._applied = 0.0
 
     @property
+    def travel_mm(self) -> float:
+        """Distance travelled so far (mm)."""
+        return self._travel
+
+    @property
+    def max_range_mm(self) -> float:
+        """Echoes at or beyond this range are not wall points (mm)."""
+        return self._max_range
+
+    @property
     def drifts(self) -> bool:
         """Whether the walls say the odometry drifts (and the correction is applied)."""
         return self.evidence_nats >= self.config.min_evidence_nats
@@ -659,9 +700,31 @@ def correct_log(
     With ``drift_hypotheses`` above 1 the recording is followed from each initial drift and the
     compass under which the walls are most likely is kept; with ``whole_log_decision`` a kept
     compass that decided the odometry drifts is run once more with the ``ramp`` to its
-    decision. Returns the corrected odometry and the compass that made it.
+    decision. Where the walls within ``max_range_mm`` are sparse (fewer than
+    ``min_walls_per_m``), all this is done again with the walls traced within
+    ``sparse_range_mm``. Returns the corrected odometry and the compass that made it (its
+    ``max_range_mm`` the range its walls were traced within).
     """
     config = RectilinearConfig() if config is None else config
+    corrected, compass = _correct_log(poses, sonar, sensor, config)
+    sparse = config.sparse_range_mm
+    if sparse is not None and sparse > compass.max_range_mm:
+        walls_per_m = len(compass.wall_runs) / max(compass.travel_mm / 1000.0, 1e-9)
+        if walls_per_m < config.min_walls_per_m:
+            longer = dataclasses.replace(
+                config,
+                max_range_mm=sparse,
+                min_evidence_nats=config.sparse_min_evidence_nats,
+                sparse_range_mm=None,
+            )
+            corrected, compass = _correct_log(poses, sonar, sensor, longer)
+    return corrected, compass
+
+
+def _correct_log(
+    poses: np.ndarray, sonar: np.ndarray, sensor: SonarModel, config: RectilinearConfig
+) -> tuple[np.ndarray, WallCompass]:
+    """``correct_log`` with the walls traced within ``config``'s range alone."""
     hypotheses = config.drift_hypotheses
     sigma = config.drift_sigma_deg_per_m
     if hypotheses == 1:

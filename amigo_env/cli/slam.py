@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -97,6 +98,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method ours with localization, off otherwise); not with --method thesis",
     )
     parser.add_argument(
+        "--sparse-wall-range-mm",
+        type=float,
+        default=None,
+        help="with the rectilinear prior: where the sonars trace fewer than 0.03 walls per "
+        "metre within the sensor model's range, trace them within this range instead (mm, "
+        "3000; 0: never)",
+    )
+    parser.add_argument(
         "--no-progress", action="store_true", help="no progress bar on standard error"
     )
 
@@ -123,6 +132,13 @@ def run(args: argparse.Namespace) -> int:
         if wanted is None:
             wanted = default_rectilinear(args.method) and not args.no_localization
         rectilinear = rectilinear_for(config) if wanted else None
+        sparse = args.sparse_wall_range_mm
+        if sparse is not None:
+            if rectilinear is None:
+                raise ValueError("--sparse-wall-range-mm applies only with the rectilinear prior")
+            if not (math.isfinite(sparse) and sparse >= 0):
+                raise ValueError(f"--sparse-wall-range-mm must be >= 0 mm, got {sparse!r}")
+            rectilinear = dataclasses.replace(rectilinear, sparse_range_mm=sparse or None)
         args.out.mkdir(parents=True, exist_ok=True)
         show = not args.no_progress and len(log) >= 2000
         with progress_bar(len(log)) if show else contextlib.nullcontext() as bar:

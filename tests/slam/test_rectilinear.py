@@ -221,6 +221,66 @@ def test_a_wall_near_the_next_axis_is_not_taken_for_this_one(tmp_path: Path) -> 
     assert ratios[22.5] < 0.5 and ratios[45.0] > 0.9
 
 
+def test_sparse_walls_are_traced_from_longer_echoes(tmp_path: Path) -> None:
+    # The first 80 scans of Freiburg 101: no wall within 1 m, five within 3 m. From perfect
+    # odometry two of them, seen at once, lie 13 deg off the axes and make drift 15.7 nats more
+    # likely than exact odometry: the longer echoes need the stronger evidence to correct.
+    source = DATA / "freiburg-101-excerpt.log.gz"
+    exact = read_log(import_carmen(source, tmp_path / "exact.jsonl", odometry_noise="none"))
+    sensor = SonarModel(exact.sonar_poses)
+    _, near = correct_log(exact.poses, exact.sonar, sensor, RectilinearConfig(sparse_range_mm=None))
+    assert near.wall_runs == [] and near.max_range_mm == sensor.in_range_mm
+    corrected, far = correct_log(exact.poses, exact.sonar, sensor)
+    assert far.max_range_mm == RectilinearConfig().sparse_range_mm and len(far.wall_runs) >= 4
+    assert not far.drifts
+    np.testing.assert_allclose(corrected, exact.poses, atol=1e-6)
+    weak = RectilinearConfig(sparse_min_evidence_nats=RectilinearConfig().min_evidence_nats)
+    assert correct_log(exact.poses, exact.sonar, sensor, weak)[1].drifts
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared real logs are not here")
+@pytest.mark.parametrize("name", ["orebro", "freiburg-101"])
+def test_the_sparse_logs_are_corrected_from_longer_echoes(name: str, tmp_path: Path) -> None:
+    # Orebro's sonars trace 4 walls within 1 m in 221 m, Freiburg 101's none: at the published
+    # LabMate's odometry error (seed 1) the prior left both as odometry had them.
+    source = SHARED / f"{name}-corrected.log.gz"
+    noise = "labmate-borenstein1996"
+    log = read_log(import_carmen(source, tmp_path / "log.jsonl", odometry_noise=noise, seed=1))
+    odometry = LocalizationConfig(enabled=False)
+    ratios = {
+        sparse: map_log(
+            log, config=odometry, rectilinear=RectilinearConfig(sparse_range_mm=sparse)
+        ).metrics["ate_ratio"]
+        for sparse in (None, 3000.0)
+    }
+    assert ratios[3000.0] < 0.3 and ratios[None] > 0.99
+    exact = read_log(import_carmen(source, tmp_path / "exact.jsonl", odometry_noise="none"))
+    metrics = map_log(exact).metrics
+    assert metrics["wall_range_mm"] == 3000.0 and metrics["wall_runs"] >= 10
+    assert metrics["ate_rmse_mm"] < 1.0
+
+
+def test_the_command_line_sets_the_sparse_wall_range(tmp_path: Path, capsys) -> None:
+    log = import_carmen(DATA / "freiburg-101-excerpt.log.gz", tmp_path / "log.jsonl", seed=1)
+    ranges = {}
+    for value in (None, "0", "2000"):
+        out = tmp_path / str(value)
+        flag = [] if value is None else ["--sparse-wall-range-mm", value]
+        assert main(["slam", str(log), "--out", str(out), "--no-progress", *flag]) == 0
+        ranges[value] = json.loads((out / "metrics.json").read_text())["wall_range_mm"]
+    assert ranges == {
+        None: 3000.0,
+        "0": SonarModel(read_log(log).sonar_poses).in_range_mm,
+        "2000": 2000.0,
+    }
+    capsys.readouterr()
+    args = ["slam", str(log), "--out", str(tmp_path / "bad"), "--no-progress"]
+    assert main([*args, "--sparse-wall-range-mm", "-5"]) == 2
+    assert "--sparse-wall-range-mm must be >= 0 mm" in capsys.readouterr().err
+    assert main([*args, "--no-rectilinear", "--sparse-wall-range-mm", "2000"]) == 2
+    assert "applies only with the rectilinear prior" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("name", ["intel", "seattle", "csail", "orebro", "freiburg-101"])
 def test_the_real_log_excerpts_are_not_made_worse(name: str, tmp_path: Path) -> None:
     log = read_log(import_carmen(DATA / f"{name}-excerpt.log.gz", tmp_path / "log.jsonl", seed=1))
@@ -322,6 +382,9 @@ def test_live_slam_with_the_prior_leaves_exact_odometry_alone() -> None:
         ("max_innovation_deg", 50.0),
         ("outlier_share", 1.0),
         ("max_range_mm", 0.0),
+        ("sparse_range_mm", 0.0),
+        ("min_walls_per_m", -0.1),
+        ("sparse_min_evidence_nats", math.inf),
         ("heading_walk_deg_per_sqrt_m", -0.1),
         ("min_runs", 0),
         ("drift_hypotheses", 0),
