@@ -388,8 +388,9 @@ DEFAULT_NOTE = (
     "`SlamObservation` for `ours`; `slam.rectilinear.DEFAULT_RECTILINEAR`) is ours after the "
     "rectilinear heading prior, the one that meets most targets (medians over seeds 1-3 of "
     "ATE / odometry: the rooms at most 0.15, Intel 0.5, the other logs 0.7): every one but "
-    "Freiburg 101's, whose walls the sonars rarely pass within 1 m, 6 of 7, with no seed of "
-    "any log worse than odometry. Ours alone meets 2 (the rooms); the pose graph with the "
+    "Freiburg 101's, whose walls the sonars rarely pass within 1 m (traced within 3 m they "
+    "give it 1.00 on two seeds of three), 6 of 7, with no seed of any log worse than "
+    "odometry. Ours alone meets 2 (the rooms); the pose graph with the "
     "prior 6 as well, but two to three times slower in the rooms; the particle filter alone 3 "
     "(room1, Freiburg 101, Orebro; Seattle seed 1 worse than odometry); the particle filter "
     "with the prior 4 (Freiburg 101, Seattle, CSAIL, Orebro), missing the rooms (not in the "
@@ -461,10 +462,10 @@ def rectilinear_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
     """How the rectilinear heading prior fares on each real log: wall directions seen and
     taken, per seed and from perfect odometry, and the ratios of ours with and without it."""
     rows = [
-        "| log | wall directions taken / seen, per seed | from perfect odometry: taken / seen, "
-        "ATE (mm) | odometry + rectilinear: ATE / odometry per seed | ours: median ATE / "
-        "odometry, without / with |",
-        "|---|---|---|---|---|",
+        "| log | walls traced within (m), per seed | wall directions taken / seen, per seed | "
+        "from perfect odometry: taken / seen, ATE (mm) | odometry + rectilinear: ATE / "
+        "odometry per seed | ours: median ATE / odometry, without / with |",
+        "|---|---|---|---|---|---|",
     ]
     for name, runs in real.items():
         seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
@@ -474,6 +475,8 @@ def rectilinear_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
         without = np.median([runs[f"ours {k}"].metrics["ate_ratio"] for k in seeds])
         rows.append(
             f"| {name} | "
+            + ", ".join(f"{m['wall_range_mm'] / 1000:g}" for m in with_prior)
+            + " | "
             + ", ".join(f"{m['wall_runs_accepted']} / {m['wall_runs']}" for m in with_prior)
             + f" | {perfect['wall_runs_accepted']} / {perfect['wall_runs']}, "
             f"{perfect['ate_rmse_mm']:.0f} | {', '.join(f'{r:.2f}' for r in alone)} | "
@@ -699,6 +702,20 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
         "(`RectilinearConfig.drift_hypotheses`, `whole_log_decision`; found on CSAIL seed 1, "
         "then compared on every seed of CSAIL, Intel, Seattle, Orebro and the rooms: no seed of "
         "those is unseen). "
+        "Where the sonars trace fewer than "
+        f"{RECTILINEAR.min_walls_per_m:g} walls per metre within 1 m (Freiburg 101 none, "
+        "Orebro 4 in 221 m, where CSAIL traces one every 17 m, Intel and Seattle one every 4-8 "
+        "m, the rooms one every 1-2 m), the whole recording is traced again from echoes under "
+        f"{RECTILINEAR.sparse_range_mm / 1000:g} m and the correction needs "
+        f"{RECTILINEAR.sparse_min_evidence_nats:g} nats (`RectilinearConfig.sparse_range_mm`, "
+        "`min_walls_per_m`, `sparse_min_evidence_nats`; `amigo slam --sparse-wall-range-mm`): "
+        "longer echoes land off the transducer's axis, and traced to 1.5-3 m on every log they "
+        "take CSAIL from perfect odometry 15-17 m off; on the first 44 m of Freiburg 101 two "
+        "runs seen at once on a wall 13 deg off the axes make drift 15.7 nats likelier than "
+        "exact odometry (the range set on seed 1 of Freiburg 101 and Orebro and their perfect "
+        "odometry: 1.5 m leaves Freiburg 101 uncorrected, 4 m takes it 3.6 m off from perfect "
+        "odometry; the evidence on the Freiburg 101 excerpt's perfect odometry; seeds 2 and 3 "
+        "were looked at too). "
         "The rest was set on room1 seed 1 and Intel "
         "seed 1 (the other seeds and logs are unseen); the simulated rooms are perfectly "
         "rectilinear, the best case, and the real logs the honest test.",
@@ -750,8 +767,10 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
             "Wall directions (runs of echoes along a wall) the heading prior saw and took in "
             "'ours + rectilinear'; the odometry corrected by the prior alone, without any "
             "mapping method; and ours without and with it. A log whose walls are seen rarely "
-            "under 1 m (few runs) gains little; walls that do not meet at right angles are "
-            "refused by the filter's gate (taken < seen).",
+            "under 1 m has them traced under "
+            f"{RECTILINEAR.sparse_range_mm / 1000:g} m (the range they were traced within, "
+            "per seed); walls that do not meet at right angles are refused by the filter's gate "
+            "(taken < seen).",
             "",
             *rectilinear_rows(real),
             "",
