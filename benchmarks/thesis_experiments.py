@@ -424,6 +424,66 @@ measured with ``map_log``, ``slam.offline.rectilinear_for``, on the recordings t
 makes)."""
 
 
+TARGET_RATIO = {"room1": 0.15, "room2": 0.15, "intel": 0.5}
+"""The targets on the median ATE / odometry (issue 15): the rooms 0.15, Intel 0.5, any other real
+log ``OTHER_TARGET_RATIO``."""
+OTHER_TARGET_RATIO = 0.7
+PERFECT_TARGET_MM = 100.0
+"""The never-worse check's target: ATE from perfect odometry at most this (mm)."""
+DEFAULT_LABEL = "ours + rectilinear"
+"""The default method's name in the tables (``slam.offline.DEFAULT_METHOD`` after the prior)."""
+
+
+def _target_row(data: str, target: float, medians: dict[str, float]) -> str:
+    """One row of the targets table: the default method's median and the best method's."""
+    best = min(medians, key=medians.__getitem__)
+    default = medians[DEFAULT_LABEL]
+    verdict = (
+        "met" if default <= target else ("met by " + best if medians[best] <= target else "missed")
+    )
+    return f"| {data} | <= {target:g} | {default:.2f} | {best} {medians[best]:.2f} | {verdict} |"
+
+
+def target_rows(
+    ratios: dict[str, dict[str, list[float]]],
+    real: dict[str, dict[str, MappingResult]],
+    at_default: dict[str, dict[str, MappingResult]],
+    perfect: dict[str, float],
+) -> list[str]:
+    """The targets table: per room and real log (at each of ``REAL_PRESETS``), the median
+    ATE / odometry of the default method and of the best one, and the largest ATE from perfect
+    odometry of the default method (``perfect``: per recording, mm)."""
+    rows = [
+        "| data | target | default method | best method | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for room, by_method in ratios.items():
+        medians = {
+            name: float(np.median(values))
+            for name, values in by_method.items()
+            if name != "odometry only"
+        }
+        rows.append(_target_row(room, TARGET_RATIO[room], medians))
+    for preset, logs in zip(REAL_PRESETS, (real, at_default), strict=True):
+        for name, runs in logs.items():
+            seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+            medians = {
+                method: float(
+                    np.median([runs[f"{method} {k}"].metrics["ate_ratio"] for k in seeds])
+                )
+                for method in REAL_METHODS
+            }
+            target = TARGET_RATIO.get(name, OTHER_TARGET_RATIO)
+            rows.append(_target_row(f"{name}, `{preset}`", target, medians))
+    worst = max(perfect, key=perfect.__getitem__)
+    verdict = "met" if perfect[worst] <= PERFECT_TARGET_MM else "missed"
+    rows.append(
+        f"| perfect odometry, {len(perfect)} recordings: largest ATE (mm) | "
+        f"<= {PERFECT_TARGET_MM:g} | {perfect[worst]:.0f} ({worst}) | | {verdict} |"
+    )
+    return rows
+
+
 def real_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
     """The real-data table: medians over the seeds, per-seed ratios, the perfect-odometry ATE."""
     rows = [
@@ -793,6 +853,23 @@ def write_report(args, logs, results, search, ratios, real, at_default, seconds)
             f"| {name} | {per_m:.2f} | {per_turn:.2f} | {mm:.0f} |"
             for name, (per_m, per_turn, mm) in ODOMETRY_BOUNDS.items()
         ),
+        "",
+    ]
+    perfect = {
+        room: runs[f"{DEFAULT_LABEL}, perfect odometry"].metrics["ate_rmse_mm"]
+        for room, runs in results.items()
+    } | {
+        name: runs[f"{DEFAULT_LABEL} perfect"].metrics["ate_rmse_mm"] for name, runs in real.items()
+    }
+    lines += [
+        "## Targets",
+        "",
+        "Median ATE / odometry over the seeds (the rooms: the seeds of 'How much one run "
+        f"varies'; the real logs: seeds {', '.join(map(str, REAL_SEEDS))}, at each preset) of "
+        f"the default method ({DEFAULT_LABEL}) and of the best of the methods mapped, against "
+        "the targets; and the default method from perfect odometry on every recording.",
+        "",
+        *target_rows(ratios, real, at_default, perfect),
         "",
     ]
     if real:
