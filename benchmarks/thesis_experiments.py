@@ -96,6 +96,7 @@ VARIANTS = [
     Variant("ours, mean belief difference", dataclasses.replace(OURS, score="mean")),
     Variant("ours, no overlap guard", dataclasses.replace(OURS, min_overlap=0)),
     Variant("ours, no known-ground share", dataclasses.replace(OURS, min_known_share=0.0)),
+    Variant("ours, no echo check", dataclasses.replace(OURS, max_echo_contradiction=None)),
     Variant("ours, fixed search", dataclasses.replace(OURS, grow_every_mm=None)),
     Variant("ours, no reference delay", dataclasses.replace(OURS, reference_delay=0)),
     Variant("ours, best candidate only", dataclasses.replace(OURS, temperature=0.0)),
@@ -622,7 +623,10 @@ def write_report(args, logs, results, search, ratios, real, seconds) -> None:
         "- Ours: maturity 180, label score (share of confidently known cells whose "
         "occupied/free label disagrees), at least 40 common cells before anything is "
         "corrected, and a correction only where a quarter of the short-term map lies on "
-        "ground the long-term map knows confidently, the search growing by a cell and a "
+        "ground the long-term map knows confidently and the readings' echoes do not "
+        "contradict it (refused when, with the correction, the readings miss the long-term "
+        "map more than without by over 2 standard errors: a reading agrees where a point "
+        "of its arc lies on an occupied cell), the search growing by a cell and a "
         "degree per 1.5 m travelled without a "
         "registration (up to +-3 cells x +-6 deg), half-angle 15 deg; registration against "
         "the long-term map without the last 3 short-term maps (reference delay), the "
@@ -864,18 +868,29 @@ def discussion(results, search, ratios) -> list[str]:
             f"{perfect['ate_rmse_mm']:.0f} mm: registration noise, not odometry, sets that floor."
         )
     out.append(
-        "- Ours from perfect odometry on other seeds (30-minute recordings, seeds 1-5, 11 and "
-        "12): room1 24-49 mm, room2 41-71 mm except seed 11, 195 mm. There a gap-closed "
-        "short-term map of 90 readings is corrected by 2.5 deg, beating no correction by 6 "
-        "standard errors: at the true pose 86 of its 159 occupied cells lie on cells the "
-        "long-term map has seen free, since a reading's arc spans the whole 30 deg cone while "
-        "only one point of it echoed. Scoring per reading instead (a reading agrees when any "
-        "point of its arc lies on an occupied cell) keeps every seed of both rooms within 71 "
-        "mm of perfect odometry (seed 11: 50 mm) but no longer pins the heading: with default "
-        "noise room2's median ratio rises from 0.18 to 0.30 (seeds 1-3, 11, 12). Registering "
-        "full short-term maps only gives 43 mm and 0.21 (seed 12: 0.79); penalties on the "
-        "correction's size or heading, or a minimum relative gain, 105-154 mm. None is in the "
-        "code (tried on room2 seed 11 and room1 seed 1)."
+        "- Ours from perfect odometry on other seeds (30-minute recordings, seeds 1-3, 11 "
+        "and 12; the heading prior leaves exact odometry alone, so with it the same): room1 "
+        "25-42 mm, room2 39-74 mm. Without the echo check room2 seed 11 gave 195 mm: a "
+        "gap-closed short-term map of 90 readings was corrected by 2.5 deg, beating no "
+        "correction by 6 standard errors of the cell score, while at the true pose 86 of its "
+        "159 occupied cells lie on cells the long-term map has seen free, since a reading's "
+        "arc spans the whole 30 deg cone while only one point of it echoed. Its readings "
+        "speak against that correction by 5.4 standard errors (a reading agrees when a point "
+        "of its arc lies on an occupied cell, misses by 1 when none does on known ground, by "
+        "0.5 when an occupied cell lies in its cone short of the echo): the cell score picks "
+        "the correction and the echoes may veto it (`max_echo_contradiction`, 2 standard "
+        "errors); a vetoed short-term map counts as registered, so the search stops growing "
+        "(without that, seed 11 gave 121 mm). With default noise the medians of ATE / "
+        "odometry (seeds 1-3; room1 1, 11, 12; room2 2, 11, 12) move by at most 0.012, with "
+        "the prior room1 0.05 and 0.06, room2 0.10 and 0.08 (without the check 0.05, 0.06, "
+        "0.10, 0.07), and the real logs map as before. Asking instead that the echoes favour "
+        "the correction by one standard error kept perfect odometry within 63 mm but let "
+        "ours without the prior drift (room2 seeds 1-3 median 0.45 instead of 0.18); scoring "
+        "per reading alone (any point of the arc on an occupied cell) kept every seed within "
+        "71 mm but no longer pinned the heading (room2 median 0.18 to 0.30); registering "
+        "full short-term maps only gave 43 mm and 0.21 (seed 12: 0.79); penalties on the "
+        "correction's size or heading, or a minimum relative gain, 105-154 mm. The veto was "
+        "set on room2 seeds 1 and 11 and room1 seed 1."
     )
     for room, runs in search.items():
         best = min(runs, key=lambda k, r=runs: r[k].metrics["ate_rmse_mm"])

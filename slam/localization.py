@@ -30,6 +30,14 @@ Where this differs from the thesis, and why:
 - A short-term map is corrected only when a good share of it (``min_known_share``) lies on
   ground the long-term map knows: one mostly over new ground meets the map at its edge, where
   any correction fits about as well.
+- The cell score picks which correction, the readings' echoes may veto it
+  (``max_echo_contradiction``): a correction is refused when the short-term map's readings
+  agree with the long-term map clearly better without it. A sonar map paints a reading's whole
+  arc occupied while one point of it echoed, so at the true pose many of a short-term map's
+  occupied cells lie on ground the long-term map knows free, and a rotation that moves them off
+  it can win the cell score with no better alignment (room2 seed 11 from perfect odometry:
+  2.5 deg, 195 mm). Per reading, the question is only whether some point of its arc meets an
+  occupied cell, and whether the cone before the echo is clear.
 - With an odometry model (``odometry_deg_per_m`` ...) no correction exceeds the error that the
   odometry can have gathered since the last accepted registration.
 - The search space grows by one cell and one step of heading for every ``grow_every_mm`` travelled
@@ -148,9 +156,26 @@ class LocalizationConfig:
             On room2 from perfect odometry the first correction (5.8 deg, with 6 % of the
             short-term map on known ground) set off the drift the ATE of 134 mm came from;
             with 0.25 the rooms from perfect odometry end at 28-48 mm but for room2 seed 11
-            (195 mm, where a strong first correction with 80 % on known ground is wrong), and
-            the default-noise medians stay under 0.1 (docs/experiments.md). 0 registers any
-            short-term map with ``min_overlap`` common cells.
+            (195 mm, where a strong first correction with 80 % on known ground is wrong: the
+            echo check, ``max_echo_contradiction``, refuses that one), and the default-noise
+            medians stay under 0.1 (docs/experiments.md). 0 registers any short-term map with
+            ``min_overlap`` common cells.
+        max_echo_contradiction: a correction the cell score picked is refused when the
+            short-term map's readings miss the reference map more with it than with no
+            correction by more than this many standard errors of the per-reading difference
+            (``echo_misses``, ``echo_evidence``); refused, the pose stands as registered (the
+            search stops growing). With 2 the default mapping (after the heading prior) from
+            perfect odometry stays within 74 mm in room1 and room2 on seeds 1-3, 11 and 12
+            (room2 seed 11: 74 mm instead of 195 mm; without the prior the same), the
+            default-noise medians of ATE / odometry move by at most 0.012 and the real logs
+            map as before (docs/experiments.md). Set on room2 seeds 1 and 11 and room1 seed 1;
+            asking instead that the echoes favour the correction by 1 standard error kept
+            perfect odometry within 63 mm but let ours without the prior drift (room2 seeds
+            1-3 median 0.45 instead of 0.18). None applies every correction that passes the
+            other guards (the thesis).
+        echo_conflict_weight: the miss of a reading whose cone holds an occupied cell short of
+            its echo (the sonar would have echoed there first), against 1 for an arc on known
+            ground that meets no occupied cell.
         odometry_deg_per_m / odometry_deg_per_turn / odometry_mm_per_m: the odometry model's
             bound on the heading error (deg) it gathers per metre travelled and per full turn
             (360 deg turned), and on the position error (mm) per metre; the search, and so
@@ -178,6 +203,8 @@ class LocalizationConfig:
     min_evidence: float = 0.0
     min_overlap_share: float = 0.9
     min_known_share: float = 0.25
+    max_echo_contradiction: float | None = 2.0
+    echo_conflict_weight: float = 0.5
     odometry_deg_per_m: float | None = None
     odometry_deg_per_turn: float = 0.0
     odometry_mm_per_m: float | None = None
@@ -217,12 +244,17 @@ class LocalizationConfig:
             "min_evidence",
             "min_overlap_share",
             "min_known_share",
+            "max_echo_contradiction",
             "odometry_deg_per_m",
             "odometry_mm_per_m",
         ):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        if not (0.0 <= self.echo_conflict_weight <= 1.0):
+            raise ValueError(
+                f"echo_conflict_weight must be in [0, 1], got {self.echo_conflict_weight!r}"
+            )
 
     def search_space(
         self,
@@ -269,6 +301,7 @@ THESIS = LocalizationConfig(
     drift_prior_mm=None,
     min_overlap_share=0.0,
     min_known_share=0.0,
+    max_echo_contradiction=None,
 )
 """The thesis's continuous localization (Appendix C's Matlab parameters: 45 in-range readings
 per short-term map, +-1 cell x +-3 deg, the summed difference, an empty overlap as good as any);
@@ -307,6 +340,9 @@ class Registration:
         known_share: the share of the short-term map's cells the long-term map knows
             confidently with no correction (0 when not scored; see
             ``LocalizationConfig.min_known_share``).
+        echo_evidence: how many standard errors the correction's readings agree with the
+            reference map better than with no correction (0 when not judged; see
+            ``LocalizationConfig.max_echo_contradiction`` and ``echo_evidence``).
     """
 
     correction: np.ndarray
@@ -317,6 +353,7 @@ class Registration:
     readings: int
     evidence: float = 0.0
     known_share: float = 0.0
+    echo_evidence: float = 0.0
 
 
 def apply_correction(poses: np.ndarray, correction: np.ndarray, anchor: np.ndarray) -> np.ndarray:
@@ -429,6 +466,97 @@ def _evidence(scores: np.ndarray, overlaps: np.ndarray, min_overlap: int) -> flo
         return 0.0
     noise = math.sqrt(max(s0 * (1.0 - s0), 1e-12) / n0)
     return gain / noise
+
+
+ARC_POINTS = 31
+"""Points across a reading's cone, at its range, where ``echo_misses`` looks for its echo."""
+
+CONE_RAYS = 7
+"""Rays across a reading's cone along which ``echo_misses`` looks for occupied cells short of
+its echo."""
+
+
+def echo_misses(
+    sensor: SonarModel,
+    poses: np.ndarray,
+    ranges: np.ndarray,
+    reference: OccupancyGrid,
+    anchor: np.ndarray,
+    corrections: np.ndarray,
+    conflict_weight: float,
+) -> np.ndarray:
+    """How badly each in-range reading disagrees with the reference map, per correction.
+
+    A sonar reports the nearest echo anywhere in its cone, so a reading agrees with the map where
+    some point of its arc (its range, across the cone) lies on a confidently occupied cell. It
+    misses (1) where none does but some point of the arc lies on a confidently known cell, and
+    conflicts (``conflict_weight``) where a confidently occupied cell lies inside the cone short
+    of the echo, where the sonar would have echoed first; on unknown ground it scores 0. Unlike
+    the cell score of ``register``, this does not count the arc's other cells, which a sonar
+    map paints occupied across the whole cone while one point of it echoed.
+
+    Args:
+        sensor: the sonar model.
+        poses: (n, 3) robot poses of the short-term map's sweeps (map frame, uncorrected).
+        ranges: (n, k) their ranges (mm).
+        reference: the map to judge against.
+        anchor: ``(x, y)`` the corrections rotate about (mm).
+        corrections: (m, 3) corrections ``(dx mm, dy mm, dth deg)``.
+        conflict_weight: the miss of an occupied cell short of the echo.
+
+    Returns:
+        (m, readings) misses in [0, 1].
+    """
+    world = sensor.sonar_world_poses(poses)
+    use = sensor.in_range(ranges)
+    sx, sy, sth = world[use].T
+    rho = ranges[use]
+    cell = sensor.cell_mm
+    across = np.radians(np.linspace(-sensor.half_angle_deg, sensor.half_angle_deg, ARC_POINTS))
+    arc_angle = np.radians(sth)[:, None] + across
+    arc_x = sx[:, None] + rho[:, None] * np.cos(arc_angle) - anchor[0]
+    arc_y = sy[:, None] + rho[:, None] * np.sin(arc_angle) - anchor[1]
+    # Inside the cone: rays across it, a point a cell apart up to the echo's occupied band.
+    rays = np.radians(np.linspace(-sensor.half_angle_deg, sensor.half_angle_deg, CONE_RAYS))
+    steps = np.arange(1, int(sensor.in_range_mm // cell) + 1) * cell
+    short = steps[None, :] <= (rho - sensor.tolerance_mm - cell)[:, None]
+    ray_angle = np.radians(sth)[:, None, None] + rays[None, :, None]
+    cone_x = (sx[:, None, None] + steps * np.cos(ray_angle) - anchor[0]).reshape(len(rho), -1)
+    cone_y = (sy[:, None, None] + steps * np.sin(ray_angle) - anchor[1]).reshape(len(rho), -1)
+    inside = np.broadcast_to(short[:, None, :], (len(rho), CONE_RAYS, len(steps)))
+    inside = inside.reshape(len(rho), -1)
+
+    def lookup(x: np.ndarray, y: np.ndarray, dx: float, dy: float, dth: float) -> np.ndarray:
+        """-1 confidently free, 1 confidently occupied, 0 otherwise, at corrected points."""
+        c, s = math.cos(math.radians(dth)), math.sin(math.radians(dth))
+        ix = np.floor((anchor[0] + c * x - s * y + dx) / cell).astype(np.int64)
+        iy = np.floor((anchor[1] + s * x + c * y + dy) / cell).astype(np.int64)
+        p, known = reference.lookup(ix, iy)
+        confident = known & (np.abs(p - 0.5) >= CONFIDENT)
+        return np.where(confident, np.where(p > 0.5, 1, -1), 0)
+
+    misses = np.zeros((len(corrections), len(rho)))
+    for i, (dx, dy, dth) in enumerate(corrections):
+        arc = lookup(arc_x, arc_y, dx, dy, dth)
+        missed = (arc != 0).any(axis=1) & ~(arc == 1).any(axis=1)
+        conflict = (inside & (lookup(cone_x, cone_y, dx, dy, dth) == 1)).any(axis=1)
+        misses[i] = np.minimum(missed + conflict_weight * conflict, 1.0)
+    return misses
+
+
+def echo_evidence(misses: np.ndarray) -> float:
+    """Standard errors by which a correction's readings miss less than with no correction.
+
+    Args:
+        misses: (2, readings) from ``echo_misses``, no correction first.
+
+    Returns:
+        ``sum(d) / sqrt(sum(d**2))`` of the per-reading gains ``d`` (a paired test: readings
+        that score the same either way do not count), 0 when no reading changes.
+    """
+    gain = misses[0] - misses[1]
+    spread = math.sqrt(float((gain**2).sum()))
+    return float(gain.sum()) / spread if spread else 0.0
 
 
 def soft_correction(candidates: np.ndarray, scores: np.ndarray, temperature: float) -> np.ndarray:
@@ -592,6 +720,7 @@ class ContinuousLocalizer:
         anchor = poses[0, :2].copy()
         correction = np.zeros(3)
         accepted, overlap, n_candidates, strength, known_share = False, 0, 0, 0.0, 0.0
+        echo = 0.0
         uncorrected: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         # A mature map is always registered; `min_readings` holds back maps a gap closed.
         least = max(min(self.config.min_readings, self.config.maturity), 1)
@@ -604,9 +733,10 @@ class ContinuousLocalizer:
             )
             candidates = candidate_poses(cells, degrees, self.config.step_deg)
             n_candidates = len(candidates)
+            reference = self._reference if self.config.reference_delay else self.long_term
             best, overlap, scores, overlaps = register(
                 short_term,
-                self._reference if self.config.reference_delay else self.long_term,
+                reference,
                 anchor,
                 candidates,
                 self.config.min_overlap,
@@ -623,9 +753,28 @@ class ContinuousLocalizer:
                 and strength >= self.config.min_evidence
                 and known_share >= self.config.min_known_share
             ):
-                accepted = True
                 chosen = soft_correction(candidates, scores, self.config.temperature)
-                correction = chosen * np.array([self.sensor.cell_mm] * 2 + [1.0])
+                proposal = chosen * np.array([self.sensor.cell_mm] * 2 + [1.0])
+                accepted = True
+                veto = self.config.max_echo_contradiction
+                if veto is not None and np.any(proposal):
+                    misses = echo_misses(
+                        self.sensor,
+                        poses,
+                        ranges,
+                        reference,
+                        anchor,
+                        np.array([np.zeros(3), proposal]),
+                        self.config.echo_conflict_weight,
+                    )
+                    echo = echo_evidence(misses)
+                    accepted = echo >= -veto
+                    if not accepted:
+                        # No correction explains the echoes better: the pose stands, as
+                        # good as registered, and the search stops growing.
+                        self._travelled = self._turned = 0.0
+            if accepted:
+                correction = proposal
                 self._compose(correction, anchor)
                 self._heading_corrected += correction[2]
                 poses = apply_correction(poses, correction, anchor)
@@ -643,7 +792,15 @@ class ContinuousLocalizer:
                 self._reference.fuse(*self._recent.pop(0))
         self.fused_poses.extend(poses)
         result = Registration(
-            correction, anchor, accepted, overlap, n_candidates, readings, strength, known_share
+            correction,
+            anchor,
+            accepted,
+            overlap,
+            n_candidates,
+            readings,
+            strength,
+            known_share,
+            echo,
         )
         self.registrations.append(result)
         return result

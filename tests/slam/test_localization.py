@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from amigo_env.recording import Log
+from amigo_env.recording import Log, read_log
 from slam.grid import OccupancyGrid
 from slam.localization import (
     ContinuousLocalizer,
@@ -15,11 +17,14 @@ from slam.localization import (
     Registration,
     apply_correction,
     candidate_poses,
+    echo_evidence,
+    echo_misses,
     keep_overlap,
     register,
     soft_correction,
 )
-from slam.mapping import start_transform
+from slam.mapping import map_log, start_transform
+from slam.record import record_sim
 from slam.sensor_model import SonarModel
 
 
@@ -223,7 +228,7 @@ def test_registration_ignores_the_newest_short_term_maps() -> None:
         _wall_sweeps(localizer, 10)
         # The second short-term map overlaps only the first, which a delay of 1 leaves out.
         assert len(localizer.registrations) == 2
-        assert localizer.registrations[1].accepted is registered
+        assert (localizer.registrations[1].overlap > 0) is registered
         # Either way the long-term map holds both.
         assert localizer.long_term.known_count() > 0
 
@@ -293,11 +298,12 @@ def test_told_the_odometry_is_exact_nothing_is_corrected(room1_log: Log) -> None
 
 def test_a_short_term_map_mostly_over_new_ground_is_not_corrected(room1_log: Log) -> None:
     """From perfect odometry, short-term maps that meet the known map only at its edge are fused
-    as they are; told to register them anyway, the localizer moves some of them."""
+    as they are; told to register them anyway (and with no echo check), the localizer moves some
+    of them."""
     odometry = _true_odometry(room1_log)
 
     def registrations(share: float) -> list[Registration]:
-        config = LocalizationConfig(min_known_share=share)
+        config = LocalizationConfig(min_known_share=share, max_echo_contradiction=None)
         localizer = ContinuousLocalizer(SonarModel(room1_log.sonar_poses), config)
         for pose, ranges in zip(odometry, room1_log.sonar, strict=True):
             localizer.add_sweep(pose, ranges)
@@ -310,3 +316,35 @@ def test_a_short_term_map_mostly_over_new_ground_is_not_corrected(room1_log: Log
     assert all(r.known_share >= 0.25 for r in guarded if r.accepted)
     unguarded = registrations(0.0)
     assert any(unguarded[i].accepted and np.any(unguarded[i].correction) for i in edge)
+
+
+def test_a_reading_agrees_where_its_arc_meets_an_occupied_cell() -> None:
+    """One sonar at the origin facing +x, a wall of occupied cells at x = 700 mm with free cells
+    before it: a reading at the wall's range agrees, one short of it misses, one beyond it has
+    the wall inside its cone; moved 310 mm on, the short reading meets the wall."""
+    sensor = SonarModel(np.array([[0.0, 0.0, 0.0]]))
+    reference = OccupancyGrid(sensor.cell_mm)
+    iy = np.arange(-20, 21)
+    for ix in range(0, 20):
+        reference.fuse(np.full(iy.shape, ix), iy, np.full(iy.shape, -3.0))
+    reference.fuse(np.full(iy.shape, 20), iy, np.full(iy.shape, 3.0))  # x 700-735 mm
+    poses = np.zeros((3, 3))
+    ranges = np.array([[710.0], [400.0], [900.0]])
+    corrections = np.array([[0.0, 0.0, 0.0], [310.0, 0.0, 0.0]])
+    misses = echo_misses(sensor, poses, ranges, reference, np.zeros(2), corrections, 0.5)
+    assert misses[0].tolist() == [0.0, 1.0, 0.5]
+    assert misses[1, :2].tolist() == [0.5, 0.0]  # the wall is now short of the first echo
+    assert echo_evidence(misses[:, [1]]) == pytest.approx(1.0)
+    assert echo_evidence(misses[:, [0]]) == pytest.approx(-1.0)
+    assert echo_evidence(misses[:, [2]]) == 0.0
+
+
+def test_the_default_mapping_keeps_perfect_odometry_in_room2(tmp_path: Path) -> None:
+    """From perfect odometry in room2 (seed 11, eight minutes), the default mapping (ours after
+    the heading prior) stays within 100 mm: the cell score alone once turned a short-term map
+    whose arcs lie on known free ground by 2.5 deg (147 mm), which its echoes do not support."""
+    log = read_log(record_sim(tmp_path / "room2.jsonl", world="room2", minutes=8.0, seed=11))
+    perfect = map_log(dataclasses.replace(log, poses=_true_odometry(log)))
+    assert perfect.metrics["ate_rmse_mm"] < 100.0
+    # Some correction the cell score chose was refused: its echoes spoke against it.
+    assert any(not r.accepted and r.echo_evidence < -2.0 for r in perfect.registrations)

@@ -30,7 +30,8 @@ def test_localization_ate_is_well_below_odometry_in_room1(mapped) -> None:
     assert m["odometry_ate_rmse_mm"] > 150.0  # the default noise does distort the map
     assert m["ate_rmse_mm"] < 0.5 * m["odometry_ate_rmse_mm"]
     assert m["ate_ratio"] == pytest.approx(m["ate_rmse_mm"] / m["odometry_ate_rmse_mm"])
-    assert m["accepted_registrations"] > 0.8 * m["registrations"]
+    # Most short-term maps are corrected; the echo check leaves the rest as they are.
+    assert m["accepted_registrations"] > 0.5 * m["registrations"]
     assert m["map_score"] > odometry_only.metrics["map_score"]
 
 
