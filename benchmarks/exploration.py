@@ -21,9 +21,7 @@ such files (the curves of runs made apart, say frontier and avoid, in one figure
 the robot scrapes a wall); ``--wall-compass`` feeds the explorer's localizer odometry whose
 heading the walls corrected (``ExplorerConfig.wall_compass``, off by default);
 ``--silent-range-mm 2000`` maps the silent beams' cones as empty for 2 m
-(``ExplorerConfig.silent_range_mm``, off by default), for the explorer and the avoid behaviour;
-``--abandon-repeated`` keeps a goal given up a second time set aside
-(``ExplorerConfig.abandon_repeated``, off by default).
+(``ExplorerConfig.silent_range_mm``, off by default), for the explorer and the avoid behaviour.
 
 The explorer was tuned on room1 and room2 with seeds 100 and 101 and on office seeds 10 and 11;
 the seeds here (0, 1, 2) are unseen. PPO on the coverage reward is
@@ -127,11 +125,6 @@ def main() -> None:
         help="beams that heard no echo mark their cones empty this far (mm; "
         "ExplorerConfig.silent_range_mm, off by default)",
     )
-    parser.add_argument(
-        "--abandon-repeated",
-        action="store_true",
-        help="a goal given up a second time stays set aside (ExplorerConfig.abandon_repeated)",
-    )
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument(
@@ -148,9 +141,7 @@ def main() -> None:
     args.figures.mkdir(parents=True, exist_ok=True)
     options = {
         "config": ExplorerConfig(
-            wall_compass=args.wall_compass,
-            silent_range_mm=args.silent_range_mm,
-            abandon_repeated=args.abandon_repeated,
+            wall_compass=args.wall_compass, silent_range_mm=args.silent_range_mm
         ),
         "odometry": args.odometry,
         "localization": LocalizationConfig(enabled=False) if args.no_localization else None,

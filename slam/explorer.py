@@ -38,8 +38,7 @@ long-term map, from the estimated pose:
   one given up for want of progress sends the robot wandering for ``stuck_wander_s``;
 - where no frontier can be reached (or all are set aside), the robot recovers: it wanders with
   the avoid behaviour (ARIA's wander), planning again every ``replan_s``, and after
-  ``recovery_s`` the goals set aside are tried again from wherever it has got to (with
-  ``abandon_repeated``, off by default, all but those given up a second time).
+  ``recovery_s`` the goals set aside are tried again from wherever it has got to.
 
 Exploration ends (``done``) when no frontier is left, or none has been reachable for
 ``unreachable_s``; the robot then stands still.
@@ -213,13 +212,6 @@ class ExplorerConfig:
             localization it made the office worse (docs/exploration.md), so it is off.
         silent_half_angle_deg: half the width of a silent beam's empty cone (deg), at most the
             sensor model's ``half_angle_deg``.
-        abandon_repeated: a goal given up (or reached) within ``give_up_radius_mm`` of one
-            given up before stays set aside for good: the recovery forgets only the goals given
-            up once. Off by default: fed the true pose, office seed 10 spent its last 20 of 30
-            minutes retrying, after every recovery, goals beyond the outer wall (free wedges of
-            readings met at grazing angles, reached through the last resort's opened blocks),
-            but with the live localization the unseen office seeds 0-2 covered 14.3, 45.7 and
-            49.6 % with it against 14.0, 58.9 and 50.5 % without (docs/exploration.md).
     """
 
     velocity: float = 300.0
@@ -244,7 +236,6 @@ class ExplorerConfig:
     wall_compass: bool = False
     silent_range_mm: float = 0.0
     silent_half_angle_deg: float = 7.5
-    abandon_repeated: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -451,10 +442,6 @@ class FrontierExplorer:
         self.plan: Plan | None = None
         self.set_aside: list[np.ndarray] = []
         """Goals reached or given up (mm, map frame): frontiers near them are no goals."""
-        self.abandoned: list[np.ndarray] = []
-        """Goals given up a second time (mm, map frame): they stay set aside for good."""
-        self._given_up: list[np.ndarray] = []
-        """Every goal ever reached or given up (mm, map frame)."""
         self.done = False
         """No frontier is left to reach."""
         self.pose = Pose() if start_pose is None else start_pose
@@ -487,7 +474,6 @@ class FrontierExplorer:
     def reset(self) -> None:
         """Forget the plan and the goals set aside (not the map)."""
         self.plan, self.set_aside, self.done = None, [], False
-        self.abandoned, self._given_up = [], []
         self._next_plan = -math.inf
         self._wander_until = -math.inf
         self._unreachable_since = None
@@ -565,14 +551,7 @@ class FrontierExplorer:
         return self._pursue(plan, pose)
 
     def _give_up(self, plan: Plan) -> None:
-        goal = plan.goal.copy()
-        radius = self.config.give_up_radius_mm
-        if self.config.abandon_repeated and any(
-            np.hypot(*(goal - point)) < radius for point in self._given_up
-        ):
-            self.abandoned.append(goal)
-        self._given_up.append(goal)
-        self.set_aside.append(goal)
+        self.set_aside.append(plan.goal.copy())
         self.plan = None
         self._next_plan = -math.inf
 
@@ -604,7 +583,7 @@ class FrontierExplorer:
         # and without this each new goal along a frontier it cannot resolve (a wall with gaps
         # on the map) would lie only a block or two beyond the last.
         set_aside = np.zeros_like(frontier)
-        for point in (*self.set_aside, *self.abandoned):
+        for point in self.set_aside:
             if (np.abs(xs - point[0]) <= radius).any() and (np.abs(ys - point[1]) <= radius).any():
                 set_aside |= np.hypot(xs[None, :] - point[0], ys[:, None] - point[1]) <= radius
         frontier &= ~set_aside

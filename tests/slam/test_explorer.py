@@ -99,46 +99,6 @@ def test_a_goal_the_robot_gets_no_nearer_to_is_set_aside_after_stuck_s() -> None
     assert np.hypot(*(explorer.set_aside[0] - goal)) < explorer.config.give_up_radius_mm
 
 
-def test_a_goal_given_up_a_second_time_stays_set_aside_after_the_recovery() -> None:
-    from amigo_env.models import AMIGO_SH
-    from slam.grid import OccupancyGrid
-
-    # A free 2.1 m square mapped around the robot; unknown ground beyond it is the frontier.
-    grid = OccupancyGrid(35.0)
-    ix, iy = np.meshgrid(np.arange(-30, 30), np.arange(-30, 30))
-    for _ in range(3):
-        grid.fuse_probability(ix.ravel(), iy.ravel(), np.full(ix.size, 0.2))
-    silent = np.full(AMIGO_SH.sonar_count, float(AMIGO_SH.sonar_max_range))
-    here = Pose(0.0, 0.0, 0.0)  # held where it stands (by something its sonar misses)
-
-    def third_goal(abandon: bool) -> tuple[list[np.ndarray], np.ndarray, FrontierExplorer]:
-        """The goals given up twice over, each time after the recovery forgot the goals set
-        aside, and the goal planned after a third recovery."""
-        config = ExplorerConfig(stuck_s=8.0, stuck_wander_s=1.0, abandon_repeated=abandon)
-        explorer = FrontierExplorer(AMIGO_SH, config)
-        given_up, t = [], 0.0
-        for _ in range(2):
-            explorer.set_aside = []  # what the recovery does after recovery_s
-            while not explorer.set_aside:
-                explorer.drive(grid, here, silent, t)
-                t += 0.2
-            given_up.append(explorer.set_aside[0].copy())
-            t += config.stuck_wander_s
-        explorer.set_aside = []
-        explorer.drive(grid, here, silent, t)
-        assert explorer.plan is not None
-        return given_up, explorer.plan.goal, explorer
-
-    (first, again), goal, explorer = third_goal(abandon=True)
-    radius = explorer.config.give_up_radius_mm
-    assert np.hypot(*(again - first)) < radius  # the same goal, given up again
-    assert len(explorer.abandoned) == 1
-    assert np.hypot(*(goal - first)) > radius  # it stays set aside: the next goal is elsewhere
-    # Without abandon_repeated the recovery lets it be tried a third time.
-    (first, _), goal, explorer = third_goal(abandon=False)
-    assert explorer.abandoned == [] and np.hypot(*(goal - first)) < radius
-
-
 DOOR_MAP = """2D-Map
 LineMinPos: 0 0
 LineMaxPos: 12000 7000
