@@ -403,26 +403,22 @@ def map_real_log(
 DEFAULT_NOTE = (
     "The default configuration (`amigo slam` without `--method`, `map_log` without a config, "
     "`SlamObservation` for `ours`; `slam.rectilinear.DEFAULT_RECTILINEAR`) is ours after the "
-    "rectilinear heading prior, the one that meets most targets (medians over seeds 1-3 of "
-    "ATE / odometry: the rooms at most 0.15, Intel 0.5, the other logs 0.7): every one but "
-    "Freiburg 101's, whose walls the sonars rarely pass within 1 m (traced within 3 m they "
-    "give it 1.00 on two seeds of three), 6 of 7, with no seed of any log worse than "
-    "odometry. Ours alone meets 2 (the rooms); the pose graph with the "
-    "prior 6 as well, but two to three times slower in the rooms; the particle filter alone 3 "
-    "(room1, Freiburg 101, Orebro; Seattle seed 1 worse than odometry); the particle filter "
-    "with the prior 4 (Freiburg 101, Seattle, CSAIL, Orebro), missing the rooms (not in the "
-    "tables, with `map_log` and `slam.offline.rectilinear_for`: room1 seeds 1, 11, 12 0.11, "
-    "0.26, 0.21, room2 seeds 2, 11, 12 0.41, 0.47, 0.22) and Intel (seed 3 worse than "
-    "odometry). No configuration meets all seven. The particle filter alone leaves CSAIL "
-    "as odometry left it (1.00 on each seed): its odometry particle keeps the highest weight, "
-    "weighed by the likelihood of no correction while the others are weighed by the "
-    "likelihood averaged over their motion prior, and with 1 m between scans and 2 readings "
-    "under 1 m each the maps seldom overlap enough to turn that; without the odometry "
-    "particle 0.90 on seed 1 (it is what keeps perfect odometry exact).",
+    "rectilinear heading prior, the one that meets most targets (the table under Targets): "
+    "all but Freiburg 101's at the `default` preset, whose walls the sonars rarely pass "
+    "within 1 m and, traced within 3 m, leave two seeds of three at 1.00; the particle filter "
+    "with the prior meets that one. With it no seed here of any log, at either preset, maps "
+    "worse than odometry. Without the prior, ours bounded by the calibrated preset's small "
+    "drift corrects nothing on the real logs (1.00). The pose graph with the prior is about "
+    "as good on the real logs but two to five times slower in the rooms. The particle filter "
+    "alone maps worse than odometry on some seeds of Freiburg 101, Seattle, Orebro and Intel "
+    "(its matches, one or two readings under 1 m a scan, are too few to hold its particles to the "
+    "truth), and leaves CSAIL as odometry left it (1.00 on each seed): its odometry particle "
+    "keeps the highest weight, weighed by the likelihood of no correction while the others "
+    "are weighed by the likelihood averaged over their motion prior, and with 1 m between "
+    "scans the maps seldom overlap enough to turn that (it is what keeps perfect odometry "
+    "exact).",
 )
-"""What the default configuration is and why (the particle filter with the prior in the rooms
-measured with ``map_log``, ``slam.offline.rectilinear_for``, on the recordings this script
-makes)."""
+"""What the default configuration is and why, from the tables this script writes."""
 
 
 TARGET_RATIO = {"room1": 0.15, "room2": 0.15, "intel": 0.5}
@@ -664,6 +660,15 @@ def main() -> None:
                 ]
                 for lg in room_logs[1:]
             ]
+    default_variant = by_name[DEFAULT_LABEL]
+    perfect_rooms = {
+        f"{room} seed {lg.header['seed']}": _timed(
+            f"{room} seed {lg.header['seed']}: perfect odometry, {DEFAULT_LABEL}",
+            lambda lg=lg: run(perfect_odometry(lg), default_variant),
+        ).metrics["ate_rmse_mm"]
+        for room, room_logs in seeded.items()
+        for lg in room_logs
+    }
     search: dict[str, dict[tuple[int, float], MappingResult]] = {}
     for room in ("room1", "room2"):
         search[room] = {}
@@ -694,12 +699,15 @@ def main() -> None:
         ratios,
         real_results,
         default_results,
+        perfect_rooms,
         time.perf_counter() - started,
     )
     print(f"wrote {args.out} and {FIGURES}/ in {time.perf_counter() - started:.0f} s")
 
 
-def write_report(args, logs, results, search, ratios, real, at_default, seconds) -> None:
+def write_report(
+    args, logs, results, search, ratios, real, at_default, perfect_rooms, seconds
+) -> None:
     lines = [
         "# The thesis's SLAM experiments, reproduced",
         "",
@@ -859,10 +867,7 @@ def write_report(args, logs, results, search, ratios, real, at_default, seconds)
         ),
         "",
     ]
-    perfect = {
-        room: runs[f"{DEFAULT_LABEL}, perfect odometry"].metrics["ate_rmse_mm"]
-        for room, runs in results.items()
-    } | {
+    perfect = perfect_rooms | {
         name: runs[f"{DEFAULT_LABEL} perfect"].metrics["ate_rmse_mm"] for name, runs in real.items()
     }
     lines += [
@@ -874,6 +879,10 @@ def write_report(args, logs, results, search, ratios, real, at_default, seconds)
         "the targets; and the default method from perfect odometry on every recording.",
         "",
         *target_rows(ratios, real, at_default, perfect),
+        "",
+        "The default method from perfect odometry, ATE (mm): "
+        + ", ".join(f"{name} {ate:.0f}" for name, ate in perfect.items())
+        + ".",
         "",
     ]
     if real:
