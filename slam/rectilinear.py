@@ -66,10 +66,11 @@ DEFAULT_RECTILINEAR = True
 """Whether the default method (``slam.offline.DEFAULT_METHOD``, ``ours``) maps after this
 heading prior unless told not to (``amigo slam --no-rectilinear``,
 ``SlamObservation(rectilinear=False)``, ``map_log`` given a ``config``): medians over seeds 1-3
-of docs/experiments.md, ``ours`` with the prior meets 6 of the 7 targets (all but Freiburg 101,
-whose walls the sonars rarely trace within 1 m, and within 3 m give it 1.00, 0.11, 1.00),
-``ours`` without it 2 (the rooms), and with it no seed of any log maps worse than odometry; at
-``labmate-borenstein1996``'s error it meets all five real logs' (docs/recording.md). The other
+of docs/experiments.md, ``ours`` with the prior meets the rooms' targets and every real log's at
+the importer's default preset (``labmate-borenstein1996``), and at ``default`` all but Freiburg
+101's (whose walls the sonars rarely trace within 1 m, and within 3 m give it 1.00, 0.11, 1.00);
+``ours`` without it only the rooms'; with it no seed there of any log maps worse than odometry,
+and from perfect odometry every recording stays within 74 mm. The other
 methods take the prior only when asked (``--rectilinear``); ``thesis`` never does."""
 
 
