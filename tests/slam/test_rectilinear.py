@@ -185,22 +185,27 @@ def test_the_drift_hypotheses_leave_exact_odometry_alone(exact_room1: Log) -> No
     np.testing.assert_allclose(corrected, exact_room1.poses, atol=1e-6)
 
 
+def _prior_alone(log: Log, config: RectilinearConfig) -> dict:
+    """The metrics of ``log``'s odometry corrected by the heading prior alone (no localization)."""
+    return map_log(log, config=LocalizationConfig(enabled=False), rectilinear=config).metrics
+
+
 @pytest.mark.skipif(not SHARED.is_dir(), reason="the shared real logs are not here")
 def test_csail_drifts_past_45_deg_before_its_first_wall(tmp_path: Path) -> None:
     # On the CSAIL log the robot meets its first wall under 1 m after 52 m, its odometry (seed 1)
     # 45 deg off by then: from no drift the axes are fixed on the wrong side.
     source = SHARED / "csail-corrected.log.gz"
-    log = read_log(import_carmen(source, tmp_path / "csail.jsonl", seed=1))
-    odometry = LocalizationConfig(enabled=False)
+    log = read_log(
+        import_carmen(source, tmp_path / "csail.jsonl", odometry_noise="default", seed=1)
+    )
     online = RectilinearConfig(drift_hypotheses=1, whole_log_decision=False)
     ratios = {
-        name: map_log(log, config=odometry, rectilinear=config).metrics["ate_ratio"]
+        name: _prior_alone(log, config)["ate_ratio"]
         for name, config in (("online", online), ("whole log", RectilinearConfig()))
     }
     assert ratios["whole log"] < 0.7 < ratios["online"]
     exact = read_log(import_carmen(source, tmp_path / "exact.jsonl", odometry_noise="none"))
-    metrics = map_log(exact, config=odometry, rectilinear=RectilinearConfig()).metrics
-    assert metrics["ate_rmse_mm"] < 1.0
+    assert _prior_alone(exact, RectilinearConfig())["ate_rmse_mm"] < 1.0
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason="the shared real logs are not here")
@@ -211,11 +216,8 @@ def test_a_wall_near_the_next_axis_is_not_taken_for_this_one(tmp_path: Path) -> 
     source = SHARED / "csail-corrected.log.gz"
     noise = "labmate-borenstein1996"
     log = read_log(import_carmen(source, tmp_path / "csail.jsonl", odometry_noise=noise, seed=1))
-    odometry = LocalizationConfig(enabled=False)
     ratios = {
-        cap: map_log(
-            log, config=odometry, rectilinear=RectilinearConfig(max_innovation_deg=cap)
-        ).metrics["ate_ratio"]
+        cap: _prior_alone(log, RectilinearConfig(max_innovation_deg=cap))["ate_ratio"]
         for cap in (22.5, 45.0)
     }
     assert ratios[22.5] < 0.5 and ratios[45.0] > 0.9
@@ -246,11 +248,8 @@ def test_the_sparse_logs_are_corrected_from_longer_echoes(name: str, tmp_path: P
     source = SHARED / f"{name}-corrected.log.gz"
     noise = "labmate-borenstein1996"
     log = read_log(import_carmen(source, tmp_path / "log.jsonl", odometry_noise=noise, seed=1))
-    odometry = LocalizationConfig(enabled=False)
     ratios = {
-        sparse: map_log(
-            log, config=odometry, rectilinear=RectilinearConfig(sparse_range_mm=sparse)
-        ).metrics["ate_ratio"]
+        sparse: _prior_alone(log, RectilinearConfig(sparse_range_mm=sparse))["ate_ratio"]
         for sparse in (None, 3000.0)
     }
     assert ratios[3000.0] < 0.3 and ratios[None] > 0.99
@@ -284,8 +283,7 @@ def test_the_command_line_sets_the_sparse_wall_range(tmp_path: Path, capsys) -> 
 @pytest.mark.parametrize("name", ["intel", "seattle", "csail", "orebro", "freiburg-101"])
 def test_the_real_log_excerpts_are_not_made_worse(name: str, tmp_path: Path) -> None:
     log = read_log(import_carmen(DATA / f"{name}-excerpt.log.gz", tmp_path / "log.jsonl", seed=1))
-    odometry = LocalizationConfig(enabled=False)
-    metrics = map_log(log, config=odometry, rectilinear=RectilinearConfig()).metrics
+    metrics = _prior_alone(log, RectilinearConfig())
     assert metrics["ate_rmse_mm"] <= metrics["odometry_ate_rmse_mm"] + 1.0
     if name in ("intel", "seattle", "csail"):  # walls seen at 1 m and less: a clear gain
         assert metrics["wall_runs_accepted"] >= 5
