@@ -18,13 +18,12 @@ such files (the curves of runs made apart, say frontier and avoid, in one figure
         --no-localization --behaviours frontier --team-seeds --figures /tmp/figures
 
 ``--odometry none --no-localization`` maps from odometry without noise (wheels still slip where
-the robot scrapes a wall); ``--wall-compass`` feeds the explorer's localizer odometry whose
-heading the walls corrected (``ExplorerConfig.wall_compass``, off by default);
-``--silent-range-mm 2000`` maps the silent beams' cones as empty for 2 m
-(``ExplorerConfig.silent_range_mm``, off by default), for the explorer and the avoid behaviour.
+the robot scrapes a wall); ``--no-wall-compass`` leaves the estimate's heading to the
+localization (``ExplorerConfig.wall_compass``); ``--silent-range-mm 0`` maps no silent beams
+(``ExplorerConfig.silent_range_mm``, 2 m by default), for the explorer and the avoid behaviour.
 
-The explorer was tuned on room1 and room2 with seeds 100 and 101 and on office seeds 10 and 11;
-the seeds here (0, 1, 2) are unseen. PPO on the coverage reward is
+The explorer was tuned on room1 and room2 with seeds 100 and 101 and on office seeds 10-15
+(docs/exploration.md says which seeds each part was tried on). PPO on the coverage reward is
 ``benchmarks/learn_explore.py``.
 """
 
@@ -114,16 +113,17 @@ def main() -> None:
         help="map from odometry alone (LocalizationConfig(enabled=False))",
     )
     parser.add_argument(
-        "--wall-compass",
-        action="store_true",
-        help="correct the odometry heading from wall traces (ExplorerConfig.wall_compass)",
+        "--no-wall-compass",
+        dest="wall_compass",
+        action="store_false",
+        help="leave the estimate's heading to the localization (ExplorerConfig.wall_compass)",
     )
     parser.add_argument(
         "--silent-range-mm",
         type=float,
-        default=0.0,
+        default=ExplorerConfig().silent_range_mm,
         help="beams that heard no echo mark their cones empty this far (mm; "
-        "ExplorerConfig.silent_range_mm, off by default)",
+        "ExplorerConfig.silent_range_mm; 0: not at all)",
     )
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -156,11 +156,14 @@ def main() -> None:
                     world, behaviour=behaviour, minutes=minutes, seed=seed, **options
                 )
                 runs[behaviour].append(run)
+                position, heading = run.pose_errors()
                 print(
                     f"{world} seed {seed} {behaviour:8s}: coverage {run.final_coverage:6.1%} "
                     f"after {run.times[-1] / 60:4.1f} min, {target:.0%} at "
                     f"{run.time_to(target)} s, free precision "
-                    f"{run.truth.free_precision(run.grid):.2f} ({run.seconds:.0f} s wall)",
+                    f"{run.truth.free_precision(run.grid):.2f}, pose error median "
+                    f"{np.median(position):.0f} mm {np.median(heading):.1f} deg "
+                    f"({run.seconds:.0f} s wall)",
                     flush=True,
                 )
         for seed in args.seeds if args.team_seeds is None else args.team_seeds:
@@ -181,6 +184,7 @@ def main() -> None:
                 "median_free_precision": statistics.median(
                     r.truth.free_precision(r.grid) for r in group
                 ),
+                "pose_error": [r.metrics()["pose_error"] for r in group],
                 "seeds": args.team_seeds
                 if label == "frontier, 2" and args.team_seeds is not None
                 else args.seeds,

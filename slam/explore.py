@@ -30,10 +30,9 @@ from slam.coverage import CoverageMeter
 from slam.explorer import (
     SIMULATED_SONAR,
     ExplorerConfig,
+    ExplorerSlam,
     FrontierExplorer,
     Team,
-    live_localizer,
-    map_silent_beams,
 )
 from slam.frontier import FREE_BELOW
 from slam.grid import OccupancyGrid
@@ -53,8 +52,8 @@ learnt policy (``policy=``)."""
 
 class MappedAvoid:
     """The avoid behaviour (``amigo_env.behaviours.Avoid``) with the same live SLAM as the
-    explorer, silent beams mapped as ``config`` (``ExplorerConfig``) says: the baseline
-    exploration is measured against."""
+    explorer (``slam.explorer.ExplorerSlam``, as ``config`` sets it up): the baseline exploration
+    is measured against."""
 
     def __init__(
         self,
@@ -68,8 +67,9 @@ class MappedAvoid:
         config: ExplorerConfig | None = None,
     ) -> None:
         self.config = ExplorerConfig() if config is None else config
-        self.localizer = live_localizer(
+        self.slam = ExplorerSlam(
             model,
+            self.config,
             sensor_options or {},
             start_pose=start_pose,
             cell_mm=cell_mm,
@@ -81,15 +81,11 @@ class MappedAvoid:
 
     @property
     def grid(self) -> OccupancyGrid:
-        return self.localizer.long_term
+        return self.slam.grid
 
     def __call__(self, state: RobotState) -> tuple[cmd.Command, ...]:
         odometry = state.pose.as_array()
-        self.localizer.add_sweep(odometry, np.asarray(state.sonar, dtype=np.float64))
-        x, y, th = self.localizer.estimate(odometry)[0]
-        pose = Pose(float(x), float(y), float(th))
-        self.path.append(pose)
-        map_silent_beams(self.localizer, pose, np.asarray(state.sonar, np.float64), self.config)
+        self.path.append(self.slam.update(odometry, np.asarray(state.sonar, dtype=np.float64)))
         vel, rot_vel = self._avoid(state.sonar)
         return cmd.vel(vel), cmd.rot_vel(rot_vel)
 
@@ -137,8 +133,19 @@ class ExplorationRun:
             sum(np.hypot(*np.diff(p[:, 1:3], axis=0).T).sum() for p in self.true_paths) / 1000.0
         )
 
+    def pose_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The estimate's error in every cycle of every robot: position (mm) and heading
+        (deg, absolute)."""
+        position, heading = [], []
+        for estimate, truth in zip(self.paths, self.true_paths, strict=True):
+            n = min(len(estimate), len(truth))
+            position.append(np.hypot(*(estimate[:n, 1:3] - truth[:n, 1:3]).T))
+            heading.append(np.abs((estimate[:n, 3] - truth[:n, 3] + 180.0) % 360.0 - 180.0))
+        return np.concatenate(position), np.concatenate(heading)
+
     def metrics(self) -> dict[str, Any]:
         """The run's figures, for ``metrics.json``."""
+        position, heading = self.pose_errors()
         return {
             "world": self.world.name,
             "behaviour": self.behaviour,
@@ -151,6 +158,12 @@ class ExplorationRun:
             },
             "time_to_coverage_s": {f"{f:.2f}": self.time_to(f) for f in (0.5, 0.8, 0.9, 0.95)},
             "free_precision": self.truth.free_precision(self.grid),
+            "pose_error": {
+                "position_mm_median": float(np.median(position)),
+                "position_mm_max": float(position.max()),
+                "heading_deg_median": float(np.median(heading)),
+                "heading_deg_max": float(heading.max()),
+            },
             "finished_s": self.finished_s,
             "distance_m": self.distance_m(),
             "free_cells": self.truth.cells,
@@ -225,8 +238,8 @@ def explore_world(
         policy: the policy of ``behaviour="policy"`` (``slam.odometry_explore.Policy``).
         odometry: the simulator's odometry noise preset (a key of
             ``backends.sim.odometry.ODOMETRY_PRESETS``).
-        localization: the live SLAM's parameters (``LocalizationConfig()``);
-            ``LocalizationConfig(enabled=False)`` maps from odometry alone (with
+        localization: the live SLAM's parameters (``slam.explorer.EXPLORER_LOCALIZATION``
+            by default); ``LocalizationConfig(enabled=False)`` maps from odometry alone (with
             ``odometry="none"`` nearly the true pose: the wheels still slip where a robot
             scrapes a wall).
 

@@ -5,13 +5,15 @@ each robot cycle it feeds the sweep and the odometry pose to a ``ContinuousLocal
 live SLAM ``SlamObservation`` runs) and drives towards the nearest frontier it can reach on the
 long-term map, from the estimated pose:
 
+- the live SLAM (``ExplorerSlam``) holds the estimate's heading to the building's axes from the
+  walls the sonars trace (``wall_compass``: ``slam.rectilinear.AxisCompass``) and marks the
+  cones of beams that heard no echo within reach empty
+  (``silent_range_mm``, ``map_silent_beams``), which clears the arcs that echoes from wall ends
+  and door posts at the edge of other cones drew across doors and corridors, where the
+  thesis's sensor model, which learns nothing from such a beam, leaves them for good;
 - planning runs on a coarser copy of the map (``plan_cell_mm``): a block is an obstacle if any
   of its cells is likely occupied, free if at least half of its cells are known free, unknown
   otherwise, so that single cells the sonar cones missed do not make frontiers of their own;
-- with ``silent_range_mm`` (off by default) a beam that heard no echo within reach marks its
-  cone empty on the map that far (``map_silent_beams``): the arcs that echoes from wall ends and
-  door posts at the edge of other cones drew across doors and corridors are cleared, where the
-  thesis's sensor model, which learns nothing from such a beam, leaves them for good;
 - blocks along sonar beams that heard no echo count as free for planning (in an open area no
   reading is in range and the map would never grow), and so do the blocks the robot stood on;
 - the goals are the traversable blocks (``clearance_mm`` from every obstacle) within
@@ -43,9 +45,6 @@ long-term map, from the estimated pose:
 Exploration ends (``done``) when no frontier is left, or none has been reachable for
 ``unreachable_s``; the robot then stands still.
 
-With ``wall_compass`` the localizer is fed odometry whose heading drift
-``slam.rectilinear.WallCompass`` corrected from the walls the sonars trace.
-
 Several robots explore together through a ``Team``: each keeps its own localizer (its start pose
 in the team's frame known, as ``initial_correction``), all plan on the merged map (their
 long-term maps fused), a robot takes a goal near one another robot is heading for, or nearer
@@ -58,7 +57,7 @@ Units: mm, degrees, seconds. The map frame is the localizer's (by default the od
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -77,7 +76,7 @@ from slam.frontier import (
 )
 from slam.grid import OccupancyGrid, check_positive
 from slam.localization import ContinuousLocalizer, LocalizationConfig
-from slam.rectilinear import RectilinearConfig, WallCompass
+from slam.rectilinear import AxisCompass, AxisCompassConfig
 from slam.sensor_model import SonarModel
 
 SIMULATED_SONAR: dict[str, float] = {
@@ -91,6 +90,13 @@ space farther than 1 m from every wall is never mapped (a third of room2). On a 
 pass ``sensor_options={}`` for the thesis's model."""
 
 
+EXPLORER_LOCALIZATION = LocalizationConfig(min_known_share=0.0)
+"""The live SLAM's localization while exploring: ``LocalizationConfig()`` but every
+short-term map is registered, however much of it lies on new ground (``min_known_share``
+0): with the heading held by the wall compass, the short-term maps of a robot driving into
+unknown rooms meet the known map well enough (docs/exploration.md)."""
+
+
 def live_localizer(
     model: RobotModel,
     sensor_options: dict[str, float],
@@ -102,13 +108,71 @@ def live_localizer(
     """The live SLAM of an exploring robot: continuous localization with ``model``'s sonar
     (``SonarModel`` options ``sensor_options``), mapping from ``start_pose`` (mm, mm, deg; the
     odometry frame's origin by default) in cells of ``cell_mm`` (mm), with ``localization``
-    (``LocalizationConfig()`` by default)."""
+    (``EXPLORER_LOCALIZATION`` by default)."""
     start = Pose() if start_pose is None else start_pose
     return ContinuousLocalizer(
         SonarModel.from_robot(model, cell_mm=cell_mm, **sensor_options),
-        LocalizationConfig() if localization is None else localization,
+        EXPLORER_LOCALIZATION if localization is None else localization,
         initial_correction=(start.x, start.y, start.th),
     )
+
+
+class ExplorerSlam:
+    """The live SLAM of an exploring robot, as ``ExplorerConfig`` sets it up: continuous
+    localization (``live_localizer``), its heading held to the building's axes
+    (``wall_compass``: ``slam.rectilinear.AxisCompass`` turns the estimate whenever a wall is
+    traced), and silent beams mapped (``silent_range_mm``).
+
+    Args:
+        model: the robot.
+        config: the explorer's parameters.
+        sensor_options: the ``SonarModel`` options.
+        start_pose: where odometry's origin lies in the map frame (mm, mm, deg).
+        cell_mm: the map's cell size (mm).
+        localization: the localization's parameters (``EXPLORER_LOCALIZATION`` by default).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        config: ExplorerConfig,
+        sensor_options: dict[str, float],
+        *,
+        start_pose: Pose | None = None,
+        cell_mm: float = 35.0,
+        localization: LocalizationConfig | None = None,
+    ) -> None:
+        self.config = config
+        self.localizer = live_localizer(
+            model,
+            sensor_options,
+            start_pose=start_pose,
+            cell_mm=cell_mm,
+            localization=localization,
+        )
+        held = config.wall_compass and self.localizer.config.enabled
+        self.compass = AxisCompass(self.localizer.sensor, config.compass) if held else None
+        """Holds the estimate's heading to the building's axes (``config.wall_compass``; not
+        with the localization off, which maps from odometry alone)."""
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        """The long-term map (map frame)."""
+        return self.localizer.long_term
+
+    def update(self, odometry: np.ndarray, sonar_mm: np.ndarray) -> Pose:
+        """Map one sweep (ranges in mm) taken at the odometry pose ``odometry`` (mm, mm, deg);
+        the estimated pose (map frame)."""
+        self.localizer.add_sweep(odometry, sonar_mm)
+        x, y, th = self.localizer.estimate(odometry)[0]
+        if self.compass is not None:
+            turn = self.compass.observe(np.array([x, y, th]), sonar_mm)
+            if turn:
+                self.localizer.turn(turn, (float(x), float(y)))
+                x, y, th = self.localizer.estimate(odometry)[0]
+        pose = Pose(float(x), float(y), float(th))
+        map_silent_beams(self.localizer, pose, sonar_mm, self.config)
+        return pose
 
 
 def map_silent_beams(
@@ -149,9 +213,6 @@ NEAR_ECHO_MM = 500.0
 map says, once heard twice: at that range the cone is narrower than a planning block, and a
 wall the sonar saw only at grazing angles (reflected away, so mapped with free cones through
 it) must not hold the robot, turned back by sonar avoidance, in front of a goal behind it."""
-COMPASS_RANGE_MM = 1000.0
-"""The wall compass traces walls with echoes nearer than this (mm), the thesis's reach, though
-the explorer maps to 3 m: a long echo's place across the cone is too uncertain for a line fit."""
 OPEN_BEAMS = 4
 """Where no frontier can be reached otherwise, an obstacle block that the axes of this many
 beams crossed short of their echo is no obstacle for planning."""
@@ -201,15 +262,15 @@ class ExplorerConfig:
         stuck_wander_s: a goal given up for want of progress (``stuck_s``) sends the robot
             wandering with the avoid behaviour for this long (s) before it plans again, so that
             it tries the next goal from elsewhere.
-        wall_compass: feed the localizer odometry whose heading drift is corrected from the
-            walls the sonars trace (``slam.rectilinear.WallCompass``: for buildings whose
-            walls meet at right angles); False feeds it the raw odometry.
+        wall_compass: hold the estimate's heading to the building's axes from the walls the
+            sonars trace (``slam.rectilinear.AxisCompass``, for buildings whose walls meet at
+            right angles): without it the office's heading error grew 8 deg a minute, one way
+            (the odometry's wheel mismatch), and the localization did not hold it.
+        compass: the wall compass's parameters (its axes learnt from the first wall by
+            default).
         silent_range_mm: a beam that heard no echo within reach marks its cone empty this far
             on the map (mm; ``SonarModel.silent_evidence``), clearing the arcs that echoes from
-            the edges of other cones drew across doors and corridors; 0 (the default) adds no
-            such evidence. Fed the true pose, 2000 raised the office coverage in 30 minutes from
-            41.5 to 72.1 % (seed 10) and from 58.0 to 70.2 % (seed 11); with the live
-            localization it made the office worse (docs/exploration.md), so it is off.
+            the edges of other cones drew across doors and corridors; 0 adds no such evidence.
         silent_half_angle_deg: half the width of a silent beam's empty cone (deg), at most the
             sensor model's ``half_angle_deg``.
     """
@@ -233,8 +294,9 @@ class ExplorerConfig:
     min_frontier_blocks: int = 3
     keep_goal: bool = False
     unknown_clearance_blocks: int = 0
-    wall_compass: bool = False
-    silent_range_mm: float = 0.0
+    wall_compass: bool = True
+    compass: AxisCompassConfig = field(default_factory=AxisCompassConfig)
+    silent_range_mm: float = 2000.0
     silent_half_angle_deg: float = 7.5
 
     def __post_init__(self) -> None:
@@ -385,7 +447,7 @@ class FrontierExplorer:
     Args:
         model: the robot (sonar poses, radius, speed limits).
         config: exploration parameters (``ExplorerConfig()`` by default).
-        localization: the live SLAM's parameters (``LocalizationConfig()`` by default).
+        localization: the live SLAM's parameters (``EXPLORER_LOCALIZATION`` by default).
         start_pose: where odometry's origin lies in the map frame (mm, mm, deg): the robot's
             start pose, where it is known (a team's members need it), else the odometry frame.
         cell_mm: the map's cell size (mm).
@@ -412,19 +474,15 @@ class FrontierExplorer:
         self.model = model
         self.config = ExplorerConfig() if config is None else config
         c = self.config
-        self.localizer = live_localizer(
+        self.slam = ExplorerSlam(
             model,
+            c,
             SIMULATED_SONAR if sensor_options is None else sensor_options,
             start_pose=start_pose,
             cell_mm=cell_mm,
             localization=localization,
         )
-        self.compass = (
-            WallCompass(self.localizer.sensor, RectilinearConfig(max_range_mm=COMPASS_RANGE_MM))
-            if c.wall_compass
-            else None
-        )
-        """Corrects the odometry's heading from wall directions (``config.wall_compass``)."""
+        self.localizer = self.slam.localizer
         self.factor = max(1, round(c.plan_cell_mm / cell_mm))
         self.turn_rate = min(c.turn_rate, model.rot_vel_max)
         self.velocity = min(c.velocity, model.vel_max)
@@ -485,13 +543,8 @@ class FrontierExplorer:
         sonar = np.asarray(state.sonar, dtype=np.float64)
         if self.team is not None:
             sonar = self.team.without_teammates(self, sonar)
-        if self.compass is not None:
-            odometry = self.compass.correct(odometry, sonar)
-        self.localizer.add_sweep(odometry, sonar)
-        x, y, th = self.localizer.estimate(odometry)[0]
-        self.pose = Pose(float(x), float(y), float(th))
+        self.pose = self.slam.update(odometry, sonar)
         self.path.append(self.pose)
-        map_silent_beams(self.localizer, self.pose, sonar, self.config)
         self.note_beams(self.pose, sonar)
         if state.stalled and self._backing_until is None:
             # Pushing against something the sonar missed: back off, and not to the same goal.

@@ -660,6 +660,14 @@ class ContinuousLocalizer:
         self._shift = anchor + rot @ (self._shift - anchor) + correction[:2]
         self._rot = (self._rot + correction[2] + 180.0) % 360.0 - 180.0
 
+    def turn(self, degrees: float, about: tuple[float, float]) -> None:
+        """Turn the estimate by ``degrees`` about the map point ``about`` (mm), from a heading
+        measured apart from registration (``slam.rectilinear.AxisCompass``); the turn counts
+        with the registrations' heading corrections in the learned drift
+        (``drift_prior_mm``)."""
+        self._compose(np.array([0.0, 0.0, float(degrees)]), np.asarray(about, dtype=np.float64))
+        self._heading_corrected += float(degrees)
+
     @property
     def drift_deg_per_mm(self) -> float:
         """The learned heading drift of the odometry (deg per mm; 0 without learning)."""

@@ -29,7 +29,7 @@ from amigo_env.envs.rows import StateRows, observe_robot
 from amigo_env.models import RobotModel
 from amigo_env.state import Pose, RobotState
 from slam.coverage import CoverageMeter
-from slam.explorer import SIMULATED_SONAR, live_localizer
+from slam.explorer import SIMULATED_SONAR, ExplorerConfig, ExplorerSlam
 from slam.frontier import FREE_BELOW, OCCUPIED_ABOVE
 from slam.grid import OccupancyGrid, check_positive
 from slam.localization import LocalizationConfig
@@ -293,14 +293,15 @@ class PolicyExplorer:
     Each robot cycle it fuses the sweep into its own ``OdometryMap`` at the odometry pose, builds
     the env's observation from the robot's state (``amigo_env.envs.rows.observe_robot`` and the
     map features) and drives the wheels with the policy's action; a ``ContinuousLocalizer``
-    maps the same sweeps, in the frame of ``start_pose``, for the coverage measured (``grid``).
+    maps the same sweeps, in the frame of ``start_pose``, for the coverage measured (``grid``):
+    the live SLAM of frontier exploration (``slam.explorer.ExplorerSlam``).
 
     Args:
         model: the robot.
         policy: observation in, action out (``lambda o: sb3_model.predict(o, True)[0]``).
         start_pose: the robot's start pose in the map frame (mm, mm, deg).
         cell_mm: the live SLAM map's cell size (mm).
-        localization: the live SLAM's parameters (``LocalizationConfig()`` by default).
+        localization: the live SLAM's parameters (``EXPLORER_LOCALIZATION`` by default).
         sensor_options: the live SLAM's ``SonarModel`` options (``SIMULATED_SONAR`` by default).
         map_options: the ``OdometryMap``'s arguments, as the policy was trained with.
     """
@@ -319,8 +320,9 @@ class PolicyExplorer:
         self.model = model
         self.policy = policy
         self.map = OdometryMap(model, **(map_options or {}))
-        self.localizer = live_localizer(
+        self.slam = ExplorerSlam(
             model,
+            ExplorerConfig(),
             SIMULATED_SONAR if sensor_options is None else sensor_options,
             start_pose=start_pose,
             cell_mm=cell_mm,
@@ -335,7 +337,7 @@ class PolicyExplorer:
     @property
     def grid(self) -> OccupancyGrid:
         """The live SLAM's long-term map (the map frame)."""
-        return self.localizer.long_term
+        return self.slam.grid
 
     def observation(self, state: RobotState) -> np.ndarray:
         """Fuse ``state``'s sweep into the odometry map; the env's observation of ``state``."""
@@ -346,9 +348,7 @@ class PolicyExplorer:
 
     def __call__(self, state: RobotState) -> tuple[cmd.Command, ...]:
         odometry = state.pose.as_array()
-        self.localizer.add_sweep(odometry, np.asarray(state.sonar, dtype=np.float64))
-        x, y, th = self.localizer.estimate(odometry)[0]
-        self.path.append(Pose(float(x), float(y), float(th)))
+        self.path.append(self.slam.update(odometry, np.asarray(state.sonar, dtype=np.float64)))
         action = np.clip(np.asarray(self.policy(self.observation(state)), dtype=np.float64), -1, 1)
         left, right = action.reshape(2) * self.model.vel_max
         return (cmd.vel2(float(left), float(right)),)

@@ -49,6 +49,11 @@ odometry (docs/experiments.md). Only where those walls are sparse (``min_walls_p
 ``correct_log`` trace them again within ``sparse_range_mm`` (3 m), asking stronger evidence for
 drift (``sparse_min_evidence_nats``); a compass fed sweep by sweep cannot know that in advance
 and keeps the sensor model's range.
+
+``AxisCompass`` serves live exploration instead: fed the *estimated* pose, it traces walls from
+foot points (a beam that meets a wall within its cone echoes from the foot of the
+perpendicular), which turning on the spot does not move, and asks for heading corrections of
+the estimate itself, weighed by a scalar Kalman filter.
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from slam.grid import check_positive
 from slam.sensor_model import SonarModel
 
 DEFAULT_RECTILINEAR = True
@@ -764,3 +770,196 @@ def _follow(
     else:
         out = [compass.take_walls(p, w) for p, w in zip(poses, walls, strict=True)]
     return np.array(out).reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class AxisCompassConfig:
+    """Parameters of ``AxisCompass``.
+
+    Attributes:
+        axes_deg: the building's wall directions in the map frame (deg, modulo 90); None
+            learns them from the first wall traced, while the estimate's heading is still good.
+        max_range_mm: echoes at or beyond this range are not used (mm).
+        max_beam_off_deg: a beam within this of a wall normal (an axis) may meet a wall of
+            that axis: its foot point is taken (deg; the cones are 30 deg wide, and the
+            estimate's heading may be off by the rest).
+        max_step_mm: a foot point joins its transducer's run if it lies within this of the
+            run's last point across the wall (mm) ...
+        max_gap_mm: ... and along it (mm).
+        max_missing: sweeps in a row without a foot point that end a transducer's run.
+        min_points: fewest foot points of a run that counts as a wall.
+        min_length_mm: shortest extent of such a run along the wall (mm).
+        max_residual_mm: largest RMS distance of its points from their line (mm): range noise
+            is 10 mm plus 1 % of the range.
+        max_error_deg: largest standard error of its direction (deg).
+        max_innovation_deg: a run farther than this off the axes is no wall of the building.
+        initial_sigma_deg: the heading's standard deviation at the start (deg).
+        walk_deg2_per_m: the heading's variance growth per metre travelled (deg^2).
+        walk_deg2_per_rad: its variance growth per radian turned (deg^2).
+    """
+
+    axes_deg: float | None = None
+    max_range_mm: float = 3000.0
+    max_beam_off_deg: float = 40.0
+    max_step_mm: float = 100.0
+    max_gap_mm: float = 400.0
+    max_missing: int = 6
+    min_points: int = 8
+    min_length_mm: float = 500.0
+    max_residual_mm: float = 60.0
+    max_error_deg: float = 2.5
+    max_innovation_deg: float = 30.0
+    initial_sigma_deg: float = 2.0
+    walk_deg2_per_m: float = 0.5
+    walk_deg2_per_rad: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_missing, int) and self.max_missing >= 0):
+            raise ValueError(f"max_missing must be an integer >= 0, got {self.max_missing!r}")
+        if not (isinstance(self.min_points, int) and self.min_points >= 3):
+            raise ValueError(f"min_points must be an integer >= 3, got {self.min_points!r}")
+        if self.axes_deg is not None and not math.isfinite(self.axes_deg):
+            raise ValueError(f"axes_deg must be finite or None, got {self.axes_deg!r}")
+        for name in (
+            "max_range_mm",
+            "max_step_mm",
+            "max_gap_mm",
+            "min_length_mm",
+            "max_residual_mm",
+            "max_error_deg",
+            "initial_sigma_deg",
+            "walk_deg2_per_m",
+            "walk_deg2_per_rad",
+        ):
+            check_positive(getattr(self, name), name)
+        for name in ("max_beam_off_deg", "max_innovation_deg"):
+            value = check_positive(getattr(self, name), name)
+            if value >= 45.0:
+                raise ValueError(f"{name} must be below 45 deg (the axes repeat), got {value}")
+
+
+class _FootRun:
+    """Consecutive foot points of one transducer on one axis: ``u`` along the wall, ``w``
+    across it (mm), the axes taken at ``axes`` deg."""
+
+    def __init__(self, axes: float, normal: int, u: float, w: float) -> None:
+        self.axes = axes
+        self.normal = normal
+        self.u = [u]
+        self.w = [w]
+        self.missing = 0
+
+
+class AxisCompass:
+    """Holds a live pose estimate's heading to the axes of a building whose walls meet at
+    right angles, from the walls the sonars see.
+
+    A sonar reports the nearest echo in its cone, and a flat wall whose normal lies inside the
+    cone echoes from the foot of the perpendicular: the range is the wall's distance, whatever
+    the beam's angle within the cone. A beam pointing within ``max_beam_off_deg`` of one of the
+    building's wall normals ``n`` therefore puts its *foot point* ``transducer + range * n`` on
+    the wall. As the robot drives along a wall, a transducer's foot points, placed at the
+    estimated poses, lie on a line parallel to the wall as the estimate has it: turned from the
+    axis by the estimate's heading error, which the line's fitted direction measures. Turning on
+    the spot moves no foot point, so it measures nothing (echoes placed on the beam's axis draw
+    an arc there, which ``WallCompass`` must refuse by the turn). A scalar Kalman filter weighs
+    each measurement (its standard error from the fit) against the heading's variance, which
+    grows with the distance travelled and the angle turned.
+
+    ``observe`` returns the heading correction to apply to the estimate (deg), turning it about
+    the robot's position (``ContinuousLocalizer.turn``).
+
+    Args:
+        sensor: the sonar model (transducer poses, the shortest usable range).
+        config: see ``AxisCompassConfig``.
+    """
+
+    def __init__(self, sensor: SonarModel, config: AxisCompassConfig | None = None) -> None:
+        self.sensor = sensor
+        self.config = AxisCompassConfig() if config is None else config
+        self.axes_deg: float | None = self.config.axes_deg
+        """The building's axes in the map frame (deg, in [-45, 45)), once known."""
+        self.variance = self.config.initial_sigma_deg**2
+        """The estimate's heading variance as the compass sees it (deg^2)."""
+        self.measurements: list[tuple[float, float, float]] = []
+        """Every wall taken: its direction off the axes (deg), the fit's standard error (deg)
+        and the correction applied (deg)."""
+        self._runs: list[_FootRun | None] = [None] * sensor.sonar_count
+        self._last: np.ndarray | None = None
+
+    def observe(self, pose: np.ndarray, ranges: np.ndarray) -> float:
+        """Take one sweep (ranges in mm, one per transducer) at the estimated ``pose`` (x mm,
+        y mm, th deg, map frame); the heading correction (deg) to apply now, 0 unless a wall
+        was taken."""
+        cfg = self.config
+        pose = np.asarray(pose, dtype=np.float64).reshape(3)
+        ranges = np.asarray(ranges, dtype=np.float64).reshape(self.sensor.sonar_count)
+        if self._last is not None:
+            metres = math.hypot(*(pose[:2] - self._last[:2])) / 1000.0
+            radians = math.radians(abs(_wrap180(pose[2] - self._last[2])))
+            self.variance += cfg.walk_deg2_per_m * metres + cfg.walk_deg2_per_rad * radians
+        self._last = pose
+        axes = 0.0 if self.axes_deg is None else self.axes_deg
+        sonars = self.sensor.sonar_world_poses(pose)[0]
+        usable = (ranges >= self.sensor.min_range_mm) & (ranges < cfg.max_range_mm)
+        correction = 0.0
+        for k, (sx, sy, sth) in enumerate(sonars):
+            normal = round((sth - axes) / 90.0) % 4
+            off = _wrap180(sth - axes - 90.0 * normal)
+            run = self._runs[k]
+            if not (usable[k] and abs(off) <= cfg.max_beam_off_deg):
+                if run is not None:
+                    run.missing += 1
+                    if run.missing > cfg.max_missing:
+                        correction += self._close(k)
+                continue
+            a = math.radians(axes + 90.0 * normal)
+            nx, ny = math.cos(a), math.sin(a)
+            fx, fy = sx + ranges[k] * nx, sy + ranges[k] * ny
+            u, w = -ny * fx + nx * fy, nx * fx + ny * fy
+            if (
+                run is not None
+                and run.axes == axes
+                and run.normal == normal
+                and abs(w - run.w[-1]) <= cfg.max_step_mm
+                and abs(u - run.u[-1]) <= cfg.max_gap_mm
+            ):
+                run.u.append(u)
+                run.w.append(w)
+                run.missing = 0
+                continue
+            correction += self._close(k)
+            self._runs[k] = _FootRun(axes, normal, u, w)
+        return correction
+
+    def _close(self, k: int) -> float:
+        """End transducer ``k``'s run; the heading correction (deg) if it was a wall."""
+        cfg = self.config
+        run = self._runs[k]
+        self._runs[k] = None
+        if run is None or len(run.u) < cfg.min_points:
+            return 0.0
+        u, w = np.array(run.u), np.array(run.w)
+        if float(u.max() - u.min()) < cfg.min_length_mm:
+            return 0.0
+        du = u - u.mean()
+        slope = float(du @ (w - w.mean()) / (du @ du))
+        residual = math.sqrt(float(np.sum((w - w.mean() - slope * du) ** 2)) / (len(u) - 2))
+        if residual > cfg.max_residual_mm:
+            return 0.0
+        error = math.degrees(residual / math.sqrt(float(du @ du)))
+        if error > cfg.max_error_deg:
+            return 0.0
+        # u runs along the normal turned +90 deg, so a line turned +a has dw/du = -tan(a).
+        direction = run.axes - math.degrees(math.atan(slope))
+        if self.axes_deg is None:
+            self.axes_deg = _wrap45(direction)
+            self.measurements.append((0.0, error, 0.0))
+            return 0.0
+        direction = _wrap45(direction - self.axes_deg)
+        if abs(direction) > cfg.max_innovation_deg:
+            return 0.0
+        gain = self.variance / (self.variance + error**2)
+        self.variance *= 1.0 - gain
+        self.measurements.append((direction, error, -gain * direction))
+        return -gain * direction

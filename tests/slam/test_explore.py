@@ -27,10 +27,11 @@ def test_odometry_without_noise_and_no_localization_map_from_the_true_pose() -> 
 
 def test_default_odometry_drifts_from_the_true_pose() -> None:
     run = explore_world(
-        "room1", minutes=0.5, seed=4, localization=LocalizationConfig(enabled=False)
+        "room1", minutes=1.0, seed=4, localization=LocalizationConfig(enabled=False)
     )
     estimate, truth = run.paths[0], run.true_paths[0]
     n = min(len(estimate), len(truth))
+    assert run.distance_m() > 2.0
     assert np.hypot(*(estimate[n - 1, 1:3] - truth[n - 1, 1:3])) > 20.0
 
 

@@ -12,6 +12,7 @@ from amigo_env.robot import Robot
 from amigo_env.state import Pose
 from backends.sim.worlds import load_world
 from slam.coverage import CoverageMeter
+from slam.explore import explore_world
 from slam.explorer import (
     SIMULATED_SONAR,
     ExplorerConfig,
@@ -406,14 +407,21 @@ def test_a_goal_given_up_for_want_of_progress_sends_the_robot_wandering() -> Non
     assert away > config.give_up_radius_mm
 
 
-def test_the_explorer_maps_from_odometry_the_wall_compass_corrected() -> None:
-    world = load_world("room1")
-    with Robot("sim", world=world, seed=5, odometry="high") as robot:
-        explorer = robot.explore(ExplorerConfig(wall_compass=True), start_pose=world.start_pose)
-        assert explorer.compass is not None
-        robot.sleep(40_000)
-        assert explorer.compass.wall_runs  # walls traced: the heading prior has evidence
-    assert FrontierExplorer(robot.model).compass is None  # off by default
+def test_the_wall_compass_holds_the_explored_heading() -> None:
+    """Office seed 10 (default odometry noise), three minutes of exploring: without the compass
+    the estimate's heading drifts with the odometry's wheel mismatch, with it it stays near
+    the truth (medians of the last 90 s: 3.2 and 11.0 deg)."""
+    errors = {}
+    for held in (True, False):
+        run = explore_world(
+            "office", minutes=3.0, seed=10, config=ExplorerConfig(wall_compass=held)
+        )
+        estimate, truth = run.paths[0], run.true_paths[0]
+        n = min(len(estimate), len(truth))
+        error = np.abs((estimate[:n, 3] - truth[:n, 3] + 180.0) % 360.0 - 180.0)
+        errors[held] = float(np.median(error[n // 2 :]))
+    assert errors[True] < 5.0 and errors[False] > 2.0 * errors[True] + 3.0
+    assert FrontierExplorer(get_model("amigo-sh")).slam.compass is not None  # on by default
 
 
 def test_silent_beams_clear_a_weak_arc_from_the_map_and_keep_a_wall_seen_head_on() -> None:
@@ -435,8 +443,8 @@ def test_silent_beams_clear_a_weak_arc_from_the_map_and_keep_a_wall_seen_head_on
     grid.fuse(*arc, np.array([0.6]))  # a weak arc of a cone's edge
     grid.fuse(*wall, np.array([4.0]))  # a wall seen head-on many times
     silent = np.full(len(poses), 5000.0)
-    map_silent_beams(localizer, Pose(0.0, 0.0, 0.0), silent, ExplorerConfig())
-    assert grid.lookup(*arc)[0][0] > 0.5  # off by default: the arc stays
+    map_silent_beams(localizer, Pose(0.0, 0.0, 0.0), silent, ExplorerConfig(silent_range_mm=0))
+    assert grid.lookup(*arc)[0][0] > 0.5  # without silent beams the arc stays
     for _ in range(3):
         map_silent_beams(
             localizer, Pose(0.0, 0.0, 0.0), silent, ExplorerConfig(silent_range_mm=2000)

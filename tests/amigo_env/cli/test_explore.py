@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from amigo_env.state import Pose
@@ -47,6 +48,13 @@ def test_explore_writes_the_map_path_plot_and_metrics(tmp_path: Path, small_map:
     rows = (out / "path.csv").read_text().splitlines()
     assert rows[0].startswith("robot,time_s,x_mm")
     assert len(rows) == 1 + 300  # a row a 100 ms cycle
+    # The pose error, from the same estimated and true poses as path.csv.
+    path = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    position = np.hypot(path[:, 2] - path[:, 5], path[:, 3] - path[:, 6])
+    heading = np.abs((path[:, 4] - path[:, 7] + 180.0) % 360.0 - 180.0)
+    error = metrics["pose_error"]
+    assert error["position_mm_median"] == pytest.approx(np.median(position), abs=0.01)
+    assert error["heading_deg_max"] == pytest.approx(heading.max(), abs=0.01)
     assert "coverage" in result.stdout
 
 
