@@ -431,6 +431,16 @@ DEFAULT_LABEL = "ours + rectilinear"
 """The default method's name in the tables (``slam.offline.DEFAULT_METHOD`` after the prior)."""
 
 
+def _seed_keys(runs: dict[str, MappingResult]) -> list[str]:
+    """The seed keys (``"seed N"``) of one real log's runs, in the order they were mapped."""
+    return [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+
+
+def _ate_ratios(runs: dict[str, MappingResult], method: str, seeds: list[str]) -> list[float]:
+    """ATE / odometry of ``method`` on each of ``seeds`` of one real log's runs."""
+    return [runs[f"{method} {k}"].metrics["ate_ratio"] for k in seeds]
+
+
 def _target_row(data: str, target: float, medians: dict[str, float]) -> str:
     """One row of the targets table: the default method's median and the best method's."""
     best = min(medians, key=medians.__getitem__)
@@ -463,11 +473,9 @@ def target_rows(
         rows.append(_target_row(room, TARGET_RATIO[room], medians))
     for preset, logs in zip(REAL_PRESETS, (real, at_default), strict=True):
         for name, runs in logs.items():
-            seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+            seeds = _seed_keys(runs)
             medians = {
-                method: float(
-                    np.median([runs[f"{method} {k}"].metrics["ate_ratio"] for k in seeds])
-                )
+                method: float(np.median(_ate_ratios(runs, method, seeds)))
                 for method in REAL_METHODS
             }
             target = TARGET_RATIO.get(name, OTHER_TARGET_RATIO)
@@ -490,7 +498,7 @@ def real_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, runs in real.items():
-        seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+        seeds = _seed_keys(runs)
         odo = [runs[f"odometry {k}"].metrics for k in seeds]
         truth = runs[f"ours {seeds[0]}"].true_poses
         path = float(np.hypot(*np.diff(truth[:, :2], axis=0).T).sum()) / 1000.0
@@ -520,11 +528,11 @@ def preset_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
         "|---|---|" + "---|" * len(REAL_METHODS),
     ]
     for name, runs in real.items():
-        seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+        seeds = _seed_keys(runs)
         odometry = np.median([runs[f"odometry {k}"].metrics["ate_rmse_mm"] for k in seeds])
         cells = []
         for method in REAL_METHODS:
-            ratios = [runs[f"{method} {k}"].metrics["ate_ratio"] for k in seeds]
+            ratios = _ate_ratios(runs, method, seeds)
             each = ", ".join(f"{r:.2f}" for r in ratios)
             cells.append(f"{np.median(ratios):.2f} ({each})")
         rows.append(f"| {name} | {odometry:.0f} | " + " | ".join(cells) + " |")
@@ -560,11 +568,11 @@ def rectilinear_rows(real: dict[str, dict[str, MappingResult]]) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for name, runs in real.items():
-        seeds = [k.removeprefix("ours ") for k in runs if k.startswith("ours seed ")]
+        seeds = _seed_keys(runs)
         with_prior = [runs[f"ours + rectilinear {k}"].metrics for k in seeds]
-        alone = [runs[f"odometry + rectilinear {k}"].metrics["ate_ratio"] for k in seeds]
+        alone = _ate_ratios(runs, "odometry + rectilinear", seeds)
         perfect = runs["ours + rectilinear perfect"].metrics
-        without = np.median([runs[f"ours {k}"].metrics["ate_ratio"] for k in seeds])
+        without = np.median(_ate_ratios(runs, "ours", seeds))
         rows.append(
             f"| {name} | "
             + ", ".join(f"{m['wall_range_mm'] / 1000:g}" for m in with_prior)
@@ -582,7 +590,7 @@ def figure_real_maps(real: dict[str, dict[str, MappingResult]], path: Path) -> N
     after the rectilinear heading prior."""
     fig, axes = plt.subplots(len(real), 4, figsize=(16, 3.6 * len(real)), squeeze=False)
     for row, (name, runs) in enumerate(real.items()):
-        first = next(k.removeprefix("ours ") for k in runs if k.startswith("ours seed "))
+        first = _seed_keys(runs)[0]
         _map_axes(axes[row][0], runs[f"odometry {first}"], f"{name}: odometry only ({first})")
         _map_axes(axes[row][1], runs[f"ours {first}"], f"{name}: ours ({first})")
         _map_axes(axes[row][2], runs[f"rbpf {first}"], f"{name}: rbpf ({first})")
