@@ -654,11 +654,13 @@ class ContinuousLocalizer:
         )
 
     def _compose(self, correction: np.ndarray, anchor: np.ndarray) -> None:
-        """Follow the current correction by ``correction`` (rotation about ``anchor``)."""
+        """Follow the current correction by ``correction`` (rotation about ``anchor``); its
+        heading counts in the learned drift (``drift_prior_mm``)."""
         a = math.radians(correction[2])
         rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
         self._shift = anchor + rot @ (self._shift - anchor) + correction[:2]
         self._rot = (self._rot + correction[2] + 180.0) % 360.0 - 180.0
+        self._heading_corrected += correction[2]
 
     def turn(self, degrees: float, about: tuple[float, float]) -> None:
         """Turn the estimate by ``degrees`` about the map point ``about`` (mm), from a heading
@@ -666,7 +668,6 @@ class ContinuousLocalizer:
         with the registrations' heading corrections in the learned drift
         (``drift_prior_mm``)."""
         self._compose(np.array([0.0, 0.0, float(degrees)]), np.asarray(about, dtype=np.float64))
-        self._heading_corrected += float(degrees)
 
     @property
     def drift_deg_per_mm(self) -> float:
@@ -702,7 +703,6 @@ class ContinuousLocalizer:
             if turn:
                 # The learned drift, turning about where the robot is now.
                 self._compose(np.array([0.0, 0.0, turn]), self._estimate_one(odometry)[:2])
-                self._heading_corrected += turn
             self._distance += step
         self._last_odom = odometry
         self._poses.append(self._estimate_one(odometry))
@@ -784,7 +784,6 @@ class ContinuousLocalizer:
             if accepted:
                 correction = proposal
                 self._compose(correction, anchor)
-                self._heading_corrected += correction[2]
                 poses = apply_correction(poses, correction, anchor)
                 self._travelled = self._turned = 0.0
                 self._corrected = self._corrected or bool(np.any(correction))
