@@ -156,13 +156,13 @@ def main() -> None:
                     world, behaviour=behaviour, minutes=minutes, seed=seed, **options
                 )
                 runs[behaviour].append(run)
-                position, heading = run.pose_errors()
+                error = run.pose_error()
                 print(
                     f"{world} seed {seed} {behaviour:8s}: coverage {run.final_coverage:6.1%} "
                     f"after {run.times[-1] / 60:4.1f} min, {target:.0%} at "
                     f"{run.time_to(target)} s, free precision "
                     f"{run.truth.free_precision(run.grid):.2f}, pose error median "
-                    f"{np.median(position):.0f} mm {np.median(heading):.1f} deg "
+                    f"{error['position_mm_median']:.0f} mm {error['heading_deg_median']:.1f} deg "
                     f"({run.seconds:.0f} s wall)",
                     flush=True,
                 )
@@ -184,7 +184,7 @@ def main() -> None:
                 "median_free_precision": statistics.median(
                     r.truth.free_precision(r.grid) for r in group
                 ),
-                "pose_error": [r.metrics()["pose_error"] for r in group],
+                "pose_error": [r.pose_error() for r in group],
                 "seeds": args.team_seeds
                 if label == "frontier, 2" and args.team_seeds is not None
                 else args.seeds,

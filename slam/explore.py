@@ -133,19 +133,24 @@ class ExplorationRun:
             sum(np.hypot(*np.diff(p[:, 1:3], axis=0).T).sum() for p in self.true_paths) / 1000.0
         )
 
-    def pose_errors(self) -> tuple[np.ndarray, np.ndarray]:
-        """The estimate's error in every cycle of every robot: position (mm) and heading
-        (deg, absolute)."""
+    def pose_error(self) -> dict[str, float]:
+        """The estimate's error over every cycle of every robot: the median and the largest
+        position error (mm) and heading error (deg)."""
         position, heading = [], []
         for estimate, truth in zip(self.paths, self.true_paths, strict=True):
             n = min(len(estimate), len(truth))
             position.append(np.hypot(*(estimate[:n, 1:3] - truth[:n, 1:3]).T))
             heading.append(np.abs((estimate[:n, 3] - truth[:n, 3] + 180.0) % 360.0 - 180.0))
-        return np.concatenate(position), np.concatenate(heading)
+        mm, deg = np.concatenate(position), np.concatenate(heading)
+        return {
+            "position_mm_median": float(np.median(mm)),
+            "position_mm_max": float(mm.max()),
+            "heading_deg_median": float(np.median(deg)),
+            "heading_deg_max": float(deg.max()),
+        }
 
     def metrics(self) -> dict[str, Any]:
         """The run's figures, for ``metrics.json``."""
-        position, heading = self.pose_errors()
         return {
             "world": self.world.name,
             "behaviour": self.behaviour,
@@ -158,12 +163,7 @@ class ExplorationRun:
             },
             "time_to_coverage_s": {f"{f:.2f}": self.time_to(f) for f in (0.5, 0.8, 0.9, 0.95)},
             "free_precision": self.truth.free_precision(self.grid),
-            "pose_error": {
-                "position_mm_median": float(np.median(position)),
-                "position_mm_max": float(position.max()),
-                "heading_deg_median": float(np.median(heading)),
-                "heading_deg_max": float(heading.max()),
-            },
+            "pose_error": self.pose_error(),
             "finished_s": self.finished_s,
             "distance_m": self.distance_m(),
             "free_cells": self.truth.cells,

@@ -482,7 +482,6 @@ class FrontierExplorer:
             cell_mm=cell_mm,
             localization=localization,
         )
-        self.localizer = self.slam.localizer
         self.factor = max(1, round(c.plan_cell_mm / cell_mm))
         self.turn_rate = min(c.turn_rate, model.rot_vel_max)
         self.velocity = min(c.velocity, model.vel_max)
@@ -523,6 +522,11 @@ class FrontierExplorer:
         """Planning only: ground the axes of silent beams crossed (see ``SILENT_AXIS_MM``);
         it narrows no gap and opens no obstacle, since a silent beam may have met a wall at a
         grazing angle and been reflected away."""
+
+    @property
+    def localizer(self) -> ContinuousLocalizer:
+        """The live SLAM's localizer (``slam``), whose long-term map is the robot's own."""
+        return self.slam.localizer
 
     @property
     def grid(self) -> OccupancyGrid:
