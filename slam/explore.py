@@ -238,8 +238,8 @@ def explore_world(
         policy: the policy of ``behaviour="policy"`` (``slam.odometry_explore.Policy``).
         odometry: the simulator's odometry noise preset (a key of
             ``backends.sim.odometry.ODOMETRY_PRESETS``).
-        localization: the live SLAM's parameters (``slam.explorer.EXPLORER_LOCALIZATION``
-            by default); ``LocalizationConfig(enabled=False)`` maps from odometry alone (with
+        localization: the live SLAM's parameters (``LocalizationConfig()`` by default);
+            ``LocalizationConfig(enabled=False)`` maps from odometry alone (with
             ``odometry="none"`` nearly the true pose: the wheels still slip where a robot
             scrapes a wall).
 

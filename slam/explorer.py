@@ -90,13 +90,6 @@ space farther than 1 m from every wall is never mapped (a third of room2). On a 
 pass ``sensor_options={}`` for the thesis's model."""
 
 
-EXPLORER_LOCALIZATION = LocalizationConfig(min_known_share=0.0)
-"""The live SLAM's localization while exploring: ``LocalizationConfig()`` but every
-short-term map is registered, however much of it lies on new ground (``min_known_share``
-0): with the heading held by the wall compass, the short-term maps of a robot driving into
-unknown rooms meet the known map well enough (docs/exploration.md)."""
-
-
 def live_localizer(
     model: RobotModel,
     sensor_options: dict[str, float],
@@ -108,11 +101,11 @@ def live_localizer(
     """The live SLAM of an exploring robot: continuous localization with ``model``'s sonar
     (``SonarModel`` options ``sensor_options``), mapping from ``start_pose`` (mm, mm, deg; the
     odometry frame's origin by default) in cells of ``cell_mm`` (mm), with ``localization``
-    (``EXPLORER_LOCALIZATION`` by default)."""
+    (``LocalizationConfig()`` by default)."""
     start = Pose() if start_pose is None else start_pose
     return ContinuousLocalizer(
         SonarModel.from_robot(model, cell_mm=cell_mm, **sensor_options),
-        EXPLORER_LOCALIZATION if localization is None else localization,
+        LocalizationConfig() if localization is None else localization,
         initial_correction=(start.x, start.y, start.th),
     )
 
@@ -129,7 +122,7 @@ class ExplorerSlam:
         sensor_options: the ``SonarModel`` options.
         start_pose: where odometry's origin lies in the map frame (mm, mm, deg).
         cell_mm: the map's cell size (mm).
-        localization: the localization's parameters (``EXPLORER_LOCALIZATION`` by default).
+        localization: the localization's parameters (``LocalizationConfig()`` by default).
     """
 
     def __init__(
@@ -447,7 +440,7 @@ class FrontierExplorer:
     Args:
         model: the robot (sonar poses, radius, speed limits).
         config: exploration parameters (``ExplorerConfig()`` by default).
-        localization: the live SLAM's parameters (``EXPLORER_LOCALIZATION`` by default).
+        localization: the live SLAM's parameters (``LocalizationConfig()`` by default).
         start_pose: where odometry's origin lies in the map frame (mm, mm, deg): the robot's
             start pose, where it is known (a team's members need it), else the odometry frame.
         cell_mm: the map's cell size (mm).

@@ -301,7 +301,7 @@ class PolicyExplorer:
         policy: observation in, action out (``lambda o: sb3_model.predict(o, True)[0]``).
         start_pose: the robot's start pose in the map frame (mm, mm, deg).
         cell_mm: the live SLAM map's cell size (mm).
-        localization: the live SLAM's parameters (``EXPLORER_LOCALIZATION`` by default).
+        localization: the live SLAM's parameters (``LocalizationConfig()`` by default).
         sensor_options: the live SLAM's ``SonarModel`` options (``SIMULATED_SONAR`` by default).
         map_options: the ``OdometryMap``'s arguments, as the policy was trained with.
     """

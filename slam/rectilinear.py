@@ -783,6 +783,12 @@ class AxisCompassConfig:
         max_beam_off_deg: a beam within this of a wall normal (an axis) may meet a wall of
             that axis: its foot point is taken (deg; the cones are 30 deg wide, and the
             estimate's heading may be off by the rest).
+        cone_half_deg: half the width of the transducers' cone (deg; the AmigoBot's and the
+            Pioneer's are 30 deg wide). A wall whose normal lies farther than this off the
+            beam echoes from the cone's edge nearest to the normal, at its distance over the
+            cosine of the angle between them. Taken for the distance, that range turned the
+            wall that a robot heading 20 deg towards it measured by up to 1.4 deg; in the
+            office, from perfect odometry, it held the heading 4 deg off.
         max_step_mm: a foot point joins its transducer's run if it lies within this of the
             run's last point across the wall (mm) ...
         max_gap_mm: ... and along it (mm).
@@ -801,6 +807,7 @@ class AxisCompassConfig:
     axes_deg: float | None = None
     max_range_mm: float = 3000.0
     max_beam_off_deg: float = 40.0
+    cone_half_deg: float = 15.0
     max_step_mm: float = 100.0
     max_gap_mm: float = 400.0
     max_missing: int = 6
@@ -832,6 +839,8 @@ class AxisCompassConfig:
             "walk_deg2_per_rad",
         ):
             check_positive(getattr(self, name), name)
+        if not (math.isfinite(self.cone_half_deg) and 0.0 <= self.cone_half_deg < 90.0):
+            raise ValueError(f"cone_half_deg must be in [0, 90), got {self.cone_half_deg!r}")
         for name in ("max_beam_off_deg", "max_innovation_deg"):
             value = check_positive(getattr(self, name), name)
             if value >= 45.0:
@@ -856,9 +865,11 @@ class AxisCompass:
 
     A sonar reports the nearest echo in its cone, and a flat wall whose normal lies inside the
     cone echoes from the foot of the perpendicular: the range is the wall's distance, whatever
-    the beam's angle within the cone. A beam pointing within ``max_beam_off_deg`` of one of the
-    building's wall normals ``n`` therefore puts its *foot point* ``transducer + range * n`` on
-    the wall. As the robot drives along a wall, a transducer's foot points, placed at the
+    the beam's angle within the cone. Where the normal lies ``a`` beyond the cone's edge
+    (``cone_half_deg``), the edge's ray is the nearest and the range is the distance over
+    ``cos(a)``. A beam pointing within ``max_beam_off_deg`` of one of the building's wall
+    normals ``n`` therefore puts its *foot point* ``transducer + range * cos(a) * n`` on the
+    wall. As the robot drives along a wall, a transducer's foot points, placed at the
     estimated poses, lie on a line parallel to the wall as the estimate has it: turned from the
     axis by the estimate's heading error, which the line's fitted direction measures. Turning on
     the spot moves no foot point, so it measures nothing (echoes placed on the beam's axis draw
@@ -915,7 +926,10 @@ class AxisCompass:
                 continue
             a = math.radians(axes + 90.0 * normal)
             nx, ny = math.cos(a), math.sin(a)
-            fx, fy = sx + ranges[k] * nx, sy + ranges[k] * ny
+            # The wall's distance: the echo came from the cone's ray nearest to the normal.
+            slant = math.radians(max(0.0, abs(off) - cfg.cone_half_deg))
+            distance = ranges[k] * math.cos(slant)
+            fx, fy = sx + distance * nx, sy + distance * ny
             u, w = -ny * fx + nx * fy, nx * fx + ny * fy
             if (
                 run is not None

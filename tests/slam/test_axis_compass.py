@@ -89,6 +89,33 @@ def test_a_wall_beside_the_path_measures_the_heading_error(tmp_path: Path) -> No
     assert abs(sum(_feed(compass, truth, ranges))) < 0.5
 
 
+def test_a_wall_approached_at_an_angle_measures_the_heading_error(tmp_path: Path) -> None:
+    # Heading 20 deg towards the far wall for 1.6 m: the left front-side sonar (41 deg) meets
+    # it 29 deg off its normal, beyond its cone's edge, from ever nearer.
+    along = np.arange(0.0, 1600.0, 30.0)
+    heading = np.radians(20.0)
+    truth = np.column_stack(
+        [
+            1000.0 + along * np.cos(heading),
+            500.0 + along * np.sin(heading),
+            np.full_like(along, 20.0),
+        ]
+    )
+    ranges = _sweeps(tmp_path, truth)
+    sensor = SonarModel.from_robot(AMIGO_SH, **SIMULATED_SONAR)
+    for error in (0.0, 3.0):
+        compass = AxisCompass(sensor, AxisCompassConfig(axes_deg=0.0))
+        _feed(compass, _turned(truth, error), ranges)
+        assert compass.measurements
+        directions = np.array([m[0] for m in compass.measurements])
+        np.testing.assert_allclose(directions, error, atol=0.5)
+    # The range taken for the distance (a cone as wide as the beams taken), the wall measured
+    # is turned.
+    straight = AxisCompass(sensor, AxisCompassConfig(axes_deg=0.0, cone_half_deg=40.0))
+    _feed(straight, truth, ranges)
+    assert max(abs(m[0]) for m in straight.measurements) > 1.0
+
+
 def test_turning_on_the_spot_measures_nothing(tmp_path: Path) -> None:
     headings = np.arange(0.0, 720.0, 6.0)  # two turns at 60 deg/s
     here = np.ones_like(headings)
@@ -134,6 +161,7 @@ def test_the_localizer_turns_its_estimate_and_learns_the_turn_as_drift() -> None
         ("max_missing", -1, "max_missing"),
         ("max_range_mm", 0.0, "max_range_mm"),
         ("axes_deg", float("nan"), "axes_deg"),
+        ("cone_half_deg", -1.0, "cone_half_deg"),
     ],
 )
 def test_bad_compass_settings_are_refused(field: str, value: float, message: str) -> None:
