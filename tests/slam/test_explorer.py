@@ -410,7 +410,7 @@ def test_a_goal_given_up_for_want_of_progress_sends_the_robot_wandering() -> Non
 def test_the_wall_compass_holds_the_explored_heading() -> None:
     """Office seed 10 (default odometry noise), three minutes of exploring: without the compass
     the estimate's heading drifts with the odometry's wheel mismatch, with it it stays near
-    the truth (medians of the last 90 s: 3.2 and 11.6 deg)."""
+    the truth (medians of the last 90 s: 3.7 and 13.1 deg)."""
     errors = {}
     for held in (True, False):
         run = explore_world(
