@@ -27,9 +27,11 @@ long-term map, from the estimated pose:
   other reaches a goal, or where it is ``NARROW_DETOUR_MM`` shorter;
 - an echo nearer than ``NEAR_ECHO_MM``, heard twice in a block, makes it an obstacle for
   planning whatever the map says (a wall seen at grazing angles is mapped with holes);
-- where that fails too, obstacle blocks that the axes of ``OPEN_BEAMS`` beams crossed short of
-  their echo are no obstacles: a wall mapped a second time from a wrong pose estimate, or the
-  arc of an echo from the edge of a cone, drawn across a door or a corridor;
+- where that fails too, obstacle blocks that the axes of ``OPEN_BEAMS`` beams crossed head-on
+  (``HEAD_ON_DEG``) short of their echo are no obstacles: a wall mapped a second time from a
+  wrong pose estimate, or the arc of an echo from the edge of a cone, drawn across a door or a
+  corridor (an axis that crossed a wall at a grazing angle does not count: the wall reflected
+  it away);
 - the robot follows the path by pure pursuit (``lookahead_mm``), turning on the spot when the
   waypoint lies well off its heading, and sonar obstacle avoidance (``amigo_env.behaviours.Avoid``
   with one near layer, ``avoid_mm``) overrides the planner when an echo comes that close ahead;
@@ -208,7 +210,14 @@ wall the sonar saw only at grazing angles (reflected away, so mapped with free c
 it) must not hold the robot, turned back by sonar avoidance, in front of a goal behind it."""
 OPEN_BEAMS = 4
 """Where no frontier can be reached otherwise, an obstacle block that the axes of this many
-beams crossed short of their echo is no obstacle for planning."""
+beams crossed head-on (``HEAD_ON_DEG``) short of their echo is no obstacle for planning."""
+HEAD_ON_DEG = 25.0
+"""A beam whose axis lies within this of a wall's normal (deg) meets the wall within 40 deg of
+its normal with every ray of its 30 deg cone, where the simulated sonar always echoes (its
+specular cut-off): so where such an axis crossed an obstacle block short of its echo, or a
+silent one within ``SILENT_AXIS_MM``, no wall of that direction stands there. An axis that
+crossed a wall at a grazing angle (reflected away, its echo from farther) says nothing of it:
+counted, it opened the outer walls to the free wedges that grazing cones paint beyond them."""
 BACK_OFF_S = 1.5
 """A stalled robot backs off for this long (s), turning, before it plans again."""
 BACK_OFF_VEL = 100.0
@@ -513,8 +522,12 @@ class FrontierExplorer:
         ``ECHO_MARGIN_MM``)."""
         self.passed_silent = OccupancyGrid(self.factor * cell_mm)
         """Planning only: ground the axes of silent beams crossed (see ``SILENT_AXIS_MM``);
-        it narrows no gap and opens no obstacle, since a silent beam may have met a wall at a
-        grazing angle and been reflected away."""
+        it narrows no gap, since a silent beam may have met a wall at a grazing angle and been
+        reflected away."""
+        self.head_on = (OccupancyGrid(self.factor * cell_mm), OccupancyGrid(self.factor * cell_mm))
+        """Planning only: ground the axes of beams crossed within ``HEAD_ON_DEG`` of the
+        building's first and second axis, short of their echo or silent (``SILENT_AXIS_MM``):
+        no wall across that axis stands there. Kept once the wall compass knows the axes."""
 
     @property
     def localizer(self) -> ContinuousLocalizer:
@@ -708,9 +721,9 @@ class FrontierExplorer:
             if path is not None:
                 break
         if path is None:
-            # Through obstacles that beam axes crossed again and again: a wall mapped a second
-            # time from a wrong pose estimate, or the arc of an echo from the cone's edge.
-            opened = np.where(self._crossed(xs, ys, OPEN_BEAMS), 0.0, block_p)
+            # Through obstacles that beam axes crossed head-on again and again: a wall mapped a
+            # second time from a wrong pose estimate, or the arc of an echo from the cone's edge.
+            opened = np.where(self._opened(block_p, xs, ys), 0.0, block_p)
             narrow = traversable(opened, block_known, 1) & ~unknown & crossed
             path = path_to_nearest(passable | narrow, goals, start)
         if path is None:
@@ -761,6 +774,17 @@ class FrontierExplorer:
         echo = sensor.in_range(sonar_mm) & (sonar_mm > ECHO_MARGIN_MM)
         _fuse_axes(self.passed, poses[echo], sonar_mm[echo] - ECHO_MARGIN_MM)
         _fuse_axes(self.passed_silent, poses[silent], np.full(int(silent.sum()), SILENT_AXIS_MM))
+        axes = self._axes_deg()
+        if axes is not None:
+            off = (poses[:, 2] - axes) % 180.0  # each axis's direction off the first axis
+            families = (
+                np.minimum(off, 180.0 - off) <= HEAD_ON_DEG,
+                np.abs(off - 90.0) <= HEAD_ON_DEG,
+            )
+            for grid, along in zip(self.head_on, families, strict=True):
+                _fuse_axes(grid, poses[echo & along], sonar_mm[echo & along] - ECHO_MARGIN_MM)
+                crossed = silent & along
+                _fuse_axes(grid, poses[crossed], np.full(int(crossed.sum()), SILENT_AXIS_MM))
         near = sensor.in_range(sonar_mm) & (sonar_mm < NEAR_ECHO_MM)
         if near.any():
             th = np.radians(poses[near, 2])
@@ -800,6 +824,33 @@ class FrontierExplorer:
         if silent:
             logodds = logodds + _block_logodds(self.passed_silent, xs, ys)
         return logodds <= -0.5 * beams + 1e-9
+
+    def _axes_deg(self) -> float | None:
+        """The building's axes in the map frame (deg), once the wall compass knows them."""
+        compass = self.slam.compass
+        return None if compass is None else compass.axes_deg
+
+    def _opened(self, block_p: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Mask of the obstacle blocks (centres ``xs``, ``ys`` in mm) that ``OPEN_BEAMS`` beam
+        axes crossed head-on: across the wall that the obstacle blocks around each run along,
+        by the building's axes (``head_on``). With the axes unknown, any ``OPEN_BEAMS`` axes
+        crossing a block open it."""
+        axes = self._axes_deg()
+        if axes is None:
+            return self._crossed(xs, ys, OPEN_BEAMS)
+        obstacle = block_p >= 1.0
+        run_along = []
+        for direction in (axes, axes + 90.0):
+            dc, dr = math.cos(math.radians(direction)), math.sin(math.radians(direction))
+            count = np.zeros(obstacle.shape, dtype=np.int64)
+            for step in (-2, -1, 1, 2):
+                count += shifted(obstacle, round(step * dr), round(step * dc))
+            run_along.append(count)
+        crossed = [_block_logodds(g, xs, ys) <= -0.5 * OPEN_BEAMS + 1e-9 for g in self.head_on]
+        # A wall along the first axis is crossed head-on by beams along the second, and so on.
+        along_first = run_along[0] >= run_along[1]
+        along_second = run_along[1] >= run_along[0]
+        return obstacle & ((along_first & crossed[1]) | (along_second & crossed[0]))
 
     def _mark_footprint(
         self, block_p: np.ndarray, block_known: np.ndarray, grid: OccupancyGrid

@@ -24,6 +24,7 @@ from slam.explorer import (
 )
 from slam.frontier import FREE_BELOW
 from slam.grid import OccupancyGrid
+from slam.rectilinear import AxisCompassConfig
 
 
 def test_coarse_blocks_are_occupied_free_or_unknown() -> None:
@@ -203,36 +204,66 @@ def test_where_no_frontier_can_be_reached_the_robot_wanders_then_retries() -> No
     assert explorer.done
 
 
-def test_an_obstacle_that_beams_went_through_opens_when_nothing_else_is_reachable() -> None:
-    from amigo_env.models import AMIGO_SH
-    from slam.grid import OccupancyGrid
-
-    # A free room (y < 1.5 m), a wall with a 1 m door (x -0.5..0.5 m), a corridor beyond it
-    # that ends at unknown ground (y > 2.5 m): the frontier. An arc across the door (an echo
-    # from the cone's edge) has closed it on the map.
+def _closed_door() -> OccupancyGrid:
+    """A free room (y < 1.5 m), a wall (y 1.5 m) with a 1 m door (x -0.5..0.5 m), a corridor
+    beyond it that ends at unknown ground (y > 2.5 m): the frontier. An arc across the door (an
+    echo from the cone's edge) has closed it on the map."""
     grid = OccupancyGrid(35.0)
     ix, iy = (v.ravel() for v in np.meshgrid(np.arange(-43, 43), np.arange(-43, 72)))
     wall = ((iy >= 43) & (iy < 45)) | (np.abs(ix + 0.5) > 41) | (iy < -41)
     for _ in range(3):
         grid.fuse_probability(ix[~wall], iy[~wall], np.full((~wall).sum(), 0.2))
         grid.fuse_probability(ix[wall], iy[wall], np.full(wall.sum(), 0.9))
-    here = Pose(0.0, 0.0, 90.0)
+    return grid
+
+
+def _plans_through_the_wall(
+    explorer: FrontierExplorer, sweeps: list[tuple[Pose, np.ndarray]]
+) -> bool:
+    """Whether ``explorer``, shown each of ``sweeps`` (pose, ranges in mm) four times, plans
+    from the room's middle to the corridor of ``_closed_door``."""
+    for _ in range(4):
+        for pose, ranges in sweeps:
+            explorer.note_beams(pose, ranges)
+    clear_ahead = np.full(explorer.model.sonar_count, 1200.0)
+    explorer.drive(_closed_door(), Pose(0.0, 0.0, 90.0), clear_ahead, 0.0)
+    return explorer.plan is not None and explorer.plan.goal[1] > 1570.0
+
+
+@pytest.mark.parametrize("axes_deg", [None, 0.0])
+def test_an_obstacle_that_beam_axes_crossed_head_on_opens_when_nothing_else_is_reachable(
+    axes_deg: float | None,
+) -> None:
+    from amigo_env.models import AMIGO_SH
+
+    config = ExplorerConfig(compass=AxisCompassConfig(axes_deg=axes_deg))
     # Sweeps facing the door, turned 15 degrees either way, so that a front beam's axis
     # points straight through it; their echoes come from the corridor's far side.
     sweep = np.full(AMIGO_SH.sonar_count, 1200.0)
     sweep[2:4] = 2300.0
+    facing = [(Pose(x, 0.0, th), sweep) for x in (-100.0, 0.0, 100.0) for th in (75.0, 105.0)]
+    assert not _plans_through_the_wall(FrontierExplorer(AMIGO_SH, config), [])  # closed
+    assert _plans_through_the_wall(FrontierExplorer(AMIGO_SH, config), facing)  # open
 
-    def plan_through_door(sweeps: int) -> bool:
-        explorer = FrontierExplorer(AMIGO_SH)
-        for _ in range(sweeps):
-            for x in (-100.0, 0.0, 100.0):
-                for heading in (75.0, 105.0):
-                    explorer.note_beams(Pose(x, 0.0, heading), sweep)
-        explorer.drive(grid, here, sweep, 0.0)
-        return explorer.plan is not None and explorer.plan.goal[1] > 1570.0
 
-    assert not plan_through_door(0)  # closed: the robot wanders to leave
-    assert plan_through_door(4)  # open: beam axes crossed the arc OPEN_BEAMS times and more
+def test_axes_that_crossed_a_wall_at_a_grazing_angle_open_it_only_with_the_axes_unknown() -> None:
+    from amigo_env.models import AMIGO_SH
+
+    # Heading 20 degrees off the wall, the outer front beam 35 degrees off it: its axis crosses
+    # the wall (reflected away by it, its echo came from farther). The other beams hear the
+    # wall or the room short of it. And the same turned the other way.
+    left = np.full(AMIGO_SH.sonar_count, 560.0)
+    left[2], left[3], left[5:] = 2300.0, 600.0, 1000.0
+    right = left[[5, 4, 3, 2, 1, 0, 7, 6]]
+    grazing = [
+        (Pose(x, 900.0, th), ranges)
+        for x in np.arange(-300.0, 301.0, 100.0)
+        for th, ranges in ((20.0, left), (160.0, right))
+    ]
+    unknown = ExplorerConfig(compass=AxisCompassConfig(axes_deg=None))
+    assert _plans_through_the_wall(FrontierExplorer(AMIGO_SH, unknown), grazing)
+    known = ExplorerConfig(compass=AxisCompassConfig(axes_deg=0.0))
+    assert not _plans_through_the_wall(FrontierExplorer(AMIGO_SH, known), grazing)
 
 
 def _corridor(half_cells: int = 15) -> OccupancyGrid:
