@@ -781,10 +781,10 @@ class FrontierExplorer:
                 np.minimum(off, 180.0 - off) <= HEAD_ON_DEG,
                 np.abs(off - 90.0) <= HEAD_ON_DEG,
             )
+            lengths = np.where(echo, sonar_mm - ECHO_MARGIN_MM, SILENT_AXIS_MM)
             for grid, along in zip(self.head_on, families, strict=True):
-                _fuse_axes(grid, poses[echo & along], sonar_mm[echo & along] - ECHO_MARGIN_MM)
-                crossed = silent & along
-                _fuse_axes(grid, poses[crossed], np.full(int(crossed.sum()), SILENT_AXIS_MM))
+                crossed = (echo | silent) & along
+                _fuse_axes(grid, poses[crossed], lengths[crossed])
         near = sensor.in_range(sonar_mm) & (sonar_mm < NEAR_ECHO_MM)
         if near.any():
             th = np.radians(poses[near, 2])
