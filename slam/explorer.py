@@ -628,6 +628,7 @@ class FrontierExplorer:
         block_mm = k * grid.cell_mm
         block_p, block_known = coarse_map(grid.probabilities(), grid.known(), k)
         self._mark_footprint(block_p, block_known, grid)
+        # Block centres (mm) of the coarse map.
         xs = (grid.ix0 + (np.arange(block_p.shape[1]) + 0.5) * k) * grid.cell_mm
         ys = (grid.iy0 + (np.arange(block_p.shape[0]) + 0.5) * k) * grid.cell_mm
         self._mark_clear(block_p, block_known, xs, ys)
@@ -635,9 +636,6 @@ class FrontierExplorer:
         frontier = frontier_mask(block_p, block_known)
         # Frontiers of a block or two are gaps in a wall the sonar saw at a grazing angle.
         frontier &= _neighbours(frontier) >= self.config.min_frontier_blocks
-        # Block centres (mm) of the coarse map.
-        xs = (grid.ix0 + (np.arange(block_p.shape[1]) + 0.5) * k) * grid.cell_mm
-        ys = (grid.iy0 + (np.arange(block_p.shape[0]) + 0.5) * k) * grid.cell_mm
         if not frontier.any():
             self.done = True  # nothing left to explore
             return None
